@@ -1,7 +1,10 @@
-"""The closed-form retargeting compiled with numba: one frame's chain sections as scalar code, looped over the
-frames of a sequence (batch) or run on one frame (streaming). Same mathematics as :mod:`solver`'s documentation
-describes; :class:`~kinemimic.retarget.solver.Retargeter` packs the robot's rest geometry into arrays and calls
-:func:`solve_frames`.
+"""The closed-form retargeting compiled with numba: one frame's chain sections as scalar code
+(:func:`retarget_frame`), looped over the frames of a sequence (batch) or run on one frame (streaming). Same
+mathematics as :mod:`solver`'s documentation describes; :class:`~kinemimic.retarget.solver.Retargeter` packs
+the robot's rest geometry into a tuple of arrays (:data:`PARAMS`) and calls :func:`solve_frames`.
+
+Vectors are tuples (:mod:`kinemimic.vec`), so a frame allocates nothing. The array-returning helpers
+(``_dot`` … ``rotate``, ``leg_solve``, ``ankles_for_up`` with an ``out`` array) serve callers that work on arrays.
 """
 
 from __future__ import annotations
@@ -10,6 +13,9 @@ import math
 
 import numpy as np
 from numba import njit
+
+from kinemimic.vec import add, angle, axpy, cross, dot, norm, reject, scale, sub, unit, v3
+from kinemimic.vec import rotate as vrot
 
 # Kinect joint indices
 HC, SP, SC, HEAD = 0, 1, 2, 3
@@ -66,38 +72,34 @@ def rotate(w, theta, v):
     return out
 
 
+
+# ------------------------------------------------------------------------------------------- subproblems
+
+
 @njit(cache=True)
 def sp1(w, p, q):
     """Angle about unit axis w taking p to q, both projected on the plane normal to w."""
-    wp = _dot(w, p)
-    wq = _dot(w, q)
-    pp = np.empty(3)
-    qq = np.empty(3)
-    for i in range(3):
-        pp[i] = p[i] - w[i] * wp
-        qq[i] = q[i] - w[i] * wq
-    return math.atan2(_dot(w, _cross(pp, qq)), _dot(pp, qq))
+    pp = reject(p, w)
+    qq = reject(q, w)
+    return math.atan2(dot(w, cross(pp, qq)), dot(pp, qq))
 
 
 @njit(cache=True)
-def sp2(w1, w2, p, q, out):
-    """Both solutions of rot(w1, t1) rot(w2, t2) p = q: out[k] = (t1, t2) for the + and - root."""
-    a = _dot(w1, w2)
-    w12 = _cross(w1, w2)
+def sp2(w1, w2, p, q):
+    """Both solutions of rot(w1, t1) rot(w2, t2) p = q: (t1, t2) of the + root, then of the - root."""
+    a = dot(w1, w2)
+    w12 = cross(w1, w2)
     den = a * a - 1.0
-    w2p = _dot(w2, p)
-    w1q = _dot(w1, q)
+    w2p = dot(w2, p)
+    w1q = dot(w1, q)
     alpha = (a * w2p - w1q) / den
     beta = (a * w1q - w2p) / den
-    g2 = (_dot(p, p) - alpha * alpha - beta * beta - 2 * alpha * beta * a) / max(_dot(w12, w12), 1e-12)
+    g2 = (dot(p, p) - alpha * alpha - beta * beta - 2 * alpha * beta * a) / max(dot(w12, w12), 1e-12)
     gamma = math.sqrt(max(g2, 0.0))
-    c = np.empty(3)
-    for k in range(2):
-        sg = gamma if k == 0 else -gamma
-        for i in range(3):
-            c[i] = alpha * w1[i] + beta * w2[i] + sg * w12[i]
-        out[k, 1] = sp1(w2, p, c)
-        out[k, 0] = sp1(w1, c, q)
+    base = axpy(scale(w1, alpha), beta, w2)
+    c0 = axpy(base, gamma, w12)
+    c1 = axpy(base, -gamma, w12)
+    return (sp1(w1, c0, q), sp1(w2, p, c0), sp1(w1, c1, q), sp1(w2, p, c1))
 
 
 @njit(cache=True, inline="always")
@@ -123,359 +125,305 @@ def _angwrap(x):
 
 
 @njit(cache=True)
-def pick2(cand, lo0, hi0, lo1, hi1, out):
-    """Of two (a, b) candidates (2, 2), the feasible one with the smaller |a| + |b| (wrapped into range)."""
+def pick2(c, lo0, hi0, lo1, hi1):
+    """Of two (a, b) candidates ``c`` = (a0, b0, a1, b1), the feasible one with the smaller |a| + |b| (wrapped
+    into range)."""
+    oa = _wrap(c[0], lo0, hi0)
+    ob = _wrap(c[1], lo1, hi1)
     best = 1e300
     for k in range(2):
-        a = _wrap(cand[k, 0], lo0, hi0)
-        b = _wrap(cand[k, 1], lo1, hi1)
+        a = _wrap(c[2 * k], lo0, hi0)
+        b = _wrap(c[2 * k + 1], lo1, hi1)
         score = (_viol(a, lo0, hi0) + _viol(b, lo1, hi1)) * 100.0 + abs(a) + abs(b)
         if score < best:
             best = score
-            out[0] = a
-            out[1] = b
+            oa = a
+            ob = b
+    return oa, ob
+
+
+# ----------------------------------------------------------------------------------------------------- legs
+
+
+@njit(cache=True)
+def leg_solve_t(w, lo, hi, t0, s0, n0, L1, L2, d, n, frac):
+    """Hip yaw, roll, pitch and knee from the hip→heel direction d, leg-plane normal n and length fraction
+    frac, for one leg whose rest axes are w (6, 3)."""
+    D = min(max(frac * (L1 + L2), abs(L1 - L2) + 1e-6), (L1 + L2) * (1 - 1e-9))
+    cb = min(max((L1 * L1 + D * D - L2 * L2) / (2 * L1 * D), -1.0), 1.0)
+    beta = math.acos(cb)
+    thigh = vrot(n, -beta, d)
+    shank = unit(sub(scale(d, D), scale(thigh, L1)))
+    w0 = v3(w[0])
+    w1 = v3(w[1])
+    w2 = v3(w[2])
+    y, r = pick2(sp2(w0, w1, n0, n), lo[0], hi[0], lo[1], hi[1])
+    tl = vrot(w1, -r, vrot(w0, -y, thigh))
+    pitch = sp1(w2, t0, tl)
+    sl = vrot(w2, -pitch, vrot(w1, -r, vrot(w0, -y, shank)))
+    knee = sp1(w[3], s0, sl)
+    return _wrap(y, lo[0], hi[0]), _wrap(r, lo[1], hi[1]), _wrap(pitch, lo[2], hi[2]), _wrap(knee, lo[3], hi[3])
 
 
 @njit(cache=True)
 def leg_solve(w, lo, hi, t0, s0, n0, L1, L2, d, n, frac, out):
-    """Hip yaw, roll, pitch and knee (out[0:4]) from the hip→heel direction d, leg-plane normal n and length
-    fraction frac, for one leg whose rest axes are w (6, 3)."""
-    D = min(max(frac * (L1 + L2), abs(L1 - L2) + 1e-6), (L1 + L2) * (1 - 1e-9))
-    cb = min(max((L1 * L1 + D * D - L2 * L2) / (2 * L1 * D), -1.0), 1.0)
-    beta = math.acos(cb)
-    thigh = rotate(n, -beta, d)
-    shank = np.empty(3)
-    for i in range(3):
-        shank[i] = D * d[i] - L1 * thigh[i]
-    shank = _unit(shank)
-    cand = np.empty((2, 2))
-    sp2(w[0], w[1], n0, n, cand)
-    yr = np.empty(2)
-    pick2(cand, lo[0], hi[0], lo[1], hi[1], yr)
-    tl = rotate(w[1], -yr[1], rotate(w[0], -yr[0], thigh))
-    pitch = sp1(w[2], t0, tl)
-    sl = rotate(w[2], -pitch, rotate(w[1], -yr[1], rotate(w[0], -yr[0], shank)))
-    knee = sp1(w[3], s0, sl)
-    out[0] = _wrap(yr[0], lo[0], hi[0])
-    out[1] = _wrap(yr[1], lo[1], hi[1])
-    out[2] = _wrap(pitch, lo[2], hi[2])
-    out[3] = _wrap(knee, lo[3], hi[3])
+    """:func:`leg_solve_t` into out[0:4]."""
+    y, r, p, k = leg_solve_t(w, lo, hi, t0, s0, n0, L1, L2, d, n, frac)
+    out[0] = y
+    out[1] = r
+    out[2] = p
+    out[3] = k
+
+
+@njit(cache=True)
+def ankles_t(w, lo, hi, yaw, roll, pitch, knee, up):
+    """Ankle (pitch, roll) making the sole's normal (rest: +z) point along ``up`` given the hip's yaw, roll,
+    pitch and the knee."""
+    v = unit(up)
+    v = vrot(w[0], -yaw, v)
+    v = vrot(w[1], -roll, v)
+    v = vrot(w[2], -pitch, v)
+    v = vrot(w[3], -knee, v)
+    return pick2(sp2(v3(w[4]), v3(w[5]), (0.0, 0.0, 1.0), v), lo[4], hi[4], lo[5], hi[5])
 
 
 @njit(cache=True)
 def ankles_for_up(w, lo, hi, leg4, up, out):
-    """Ankle (pitch, roll) making the sole's normal (rest: +z) point along ``up`` given hip yaw, roll, pitch,
-    knee ``leg4``."""
-    v = _unit(up)
-    v = rotate(w[0], -leg4[0], v)
-    v = rotate(w[1], -leg4[1], v)
-    v = rotate(w[2], -leg4[2], v)
-    v = rotate(w[3], -leg4[3], v)
-    z = np.zeros(3)
-    z[2] = 1.0
-    cand = np.empty((2, 2))
-    sp2(w[4], w[5], z, v, cand)
-    pick2(cand, lo[4], hi[4], lo[5], hi[5], out)
-
-
-@njit(cache=True, inline="always")
-def _angle(a, b):
-    c = _dot(a, b) / max(_norm(a) * _norm(b), 1e-12)
-    return math.acos(min(max(c, -1.0), 1.0))
+    """:func:`ankles_t` for hip yaw, roll, pitch, knee ``leg4`` into out[0:2]."""
+    a, b = ankles_t(w, lo, hi, leg4[0], leg4[1], leg4[2], leg4[3], up)
+    out[0] = a
+    out[1] = b
 
 
 @njit(cache=True)
-def _arm_candidates(w, u0, f0, lo, hi, u, f, cand):
-    """The two solution branches of one arm into cand (2, 3).
+def leg_features(hip, knee, ankle):
+    """The paper's leg representation in the hip frame: the hip–heel distance as a fraction of the leg's
+    length, the unit hip→heel direction d and the leg-plane normal n."""
+    thigh = sub(knee, hip)
+    calf = sub(ankle, knee)
+    dv = sub(ankle, hip)
+    L = norm(thigh) + norm(calf)
+    d = unit(dv)
+    s = min(max(norm(dv) / max(L, 1e-9), 0.0), 1.0)
+    lat = unit(reject((0.0, 1.0, 0.0), d))
+    n_raw = cross(unit(thigh), unit(calf))
+    bend = norm(n_raw)
+    if dot(n_raw, lat) < 0:
+        n_raw = scale(n_raw, -1.0)
+    wgt = _smooth(bend, _STRAIGHT_LO, _STRAIGHT_HI)
+    n = add(scale(unit(n_raw), wgt), scale(lat, 1 - wgt))
+    return s, d, unit(reject(n, d))
+
+
+# ----------------------------------------------------------------------------------------------------- arms
+
+
+@njit(cache=True)
+def _arm_branch(w0, w1, w2, u0, f0, lo, hi, u, f, t_phi, t_theta, sing, bend, n_target, planes):
+    """One solution branch of an arm: upper arm exact (the forearm projected on the elbow's plane), blended
+    near the shoulder's singularity; where the arm is bent, the plane-matching alternative when better."""
+    e_b = vrot(w1, t_theta, w2)
+    phi_f = sp1(w0, e_b, n_target)
+    if abs(phi_f) > math.pi / 2:
+        phi_f = phi_f - math.pi * math.copysign(1.0, phi_f)
+    phi_alt = bend * phi_f
+    phi = t_phi + (1.0 - sing) * _angwrap(phi_alt - t_phi)
+    ul = vrot(w0, -phi, u)
+    theta = sp1(w1, u0, ul)
+    fl = vrot(w1, -theta, vrot(w0, -phi, f))
+    eps = sp1(w2, f0, fl)
+    phi = _wrap(phi, lo[0], hi[0])
+    theta = _wrap(theta, lo[1], hi[1])
+    eps = _wrap(eps, lo[2], hi[2])
+    if bend > 0.999:
+        f_r = vrot(w0, phi, vrot(w1, theta, vrot(w2, eps, f0)))
+        u_r = vrot(w0, phi, vrot(w1, theta, u0))
+        err_a = angle(u_r, u) + angle(f_r, f)
+        best_e = 1e300
+        pb, tb, eb = phi, theta, eps
+        ok = False
+        for m in range(4):
+            pm = _wrap(planes[2 * m], lo[0], hi[0])
+            tm = _wrap(planes[2 * m + 1], lo[1], hi[1])
+            fm = vrot(w1, -tm, vrot(w0, -pm, f))
+            em = _wrap(sp1(w2, f0, fm), lo[2], hi[2])
+            if _viol(pm, lo[0], hi[0]) + _viol(tm, lo[1], hi[1]) + _viol(em, lo[2], hi[2]) > 0.0:
+                continue
+            u_m = vrot(w0, pm, vrot(w1, tm, u0))
+            f_m = vrot(w0, pm, vrot(w1, tm, vrot(w2, em, f0)))
+            e_m = angle(u_m, u) + angle(f_m, f)
+            if e_m < best_e:
+                best_e = e_m
+                pb, tb, eb = pm, tm, em
+                ok = True
+        if ok and best_e < err_a - _PLANE_MARGIN:
+            phi, theta, eps = pb, tb, eb
+    return phi, theta, eps
+
+
+@njit(cache=True)
+def arm_candidates(w, u0, f0, lo, hi, u, f):
+    """The two solution branches (phi, theta, eps of the + root, then of the - root) of one arm whose rest axes
+    are w (3, 3), for the operator's upper-arm and forearm directions u, f.
 
     Each branch first matches the upper arm exactly (the forearm then takes its projection on the elbow's
     plane). Where the arm is bent, the alternative matches the arm's plane instead — the elbow axis along the
     operator's (upper arm × forearm) normal, the forearm exact, the upper arm off within the plane — and is
     taken when its error is the smaller by a margin (a 3-DOF arm cannot match both segments of a 4-DOF one).
     """
-    t = np.empty((2, 2))
-    sp2(w[0], w[1], u0, u, t)
-    sing = _smooth(_norm(_cross(u, w[0])), _SING_LO, _SING_HI)
-    uf = _cross(u, f)
-    bend = _smooth(_norm(uf), _BEND_LO, _BEND_HI)
-    n_target = _unit(uf)
-    planes = np.empty((4, 2))
+    w0 = v3(w[0])
+    w1 = v3(w[1])
+    w2 = v3(w[2])
+    u0_ = v3(u0)
+    f0_ = v3(f0)
+    t = sp2(w0, w1, u0_, u)
+    sing = _smooth(norm(cross(u, w0)), _SING_LO, _SING_HI)
+    uf = cross(u, f)
+    bend = _smooth(norm(uf), _BEND_LO, _BEND_HI)
+    n_target = unit(uf)
     if bend > 0.999:
-        sp2(w[0], w[1], w[2], n_target, planes[0:2])
-        neg = np.empty(3)
-        for i in range(3):
-            neg[i] = -n_target[i]
-        sp2(w[0], w[1], w[2], neg, planes[2:4])
-    for k in range(2):
-        e_b = rotate(w[1], t[k, 1], w[2])
-        phi_f = sp1(w[0], e_b, n_target)
-        if abs(phi_f) > math.pi / 2:
-            phi_f = phi_f - math.pi * math.copysign(1.0, phi_f)
-        phi_alt = bend * phi_f
-        phi = t[k, 0] + (1.0 - sing) * _angwrap(phi_alt - t[k, 0])
-        ul = rotate(w[0], -phi, u)
-        theta = sp1(w[1], u0, ul)
-        fl = rotate(w[1], -theta, rotate(w[0], -phi, f))
-        eps = sp1(w[2], f0, fl)
-        phi = _wrap(phi, lo[0], hi[0])
-        theta = _wrap(theta, lo[1], hi[1])
-        eps = _wrap(eps, lo[2], hi[2])
-        if bend > 0.999:
-            f_r = rotate(w[0], phi, rotate(w[1], theta, rotate(w[2], eps, f0)))
-            u_r = rotate(w[0], phi, rotate(w[1], theta, u0))
-            err_a = _angle(u_r, u) + _angle(f_r, f)
-            best_e = 1e300
-            pb, tb, eb = phi, theta, eps
-            ok = False
-            for m in range(4):
-                pm = _wrap(planes[m, 0], lo[0], hi[0])
-                tm = _wrap(planes[m, 1], lo[1], hi[1])
-                fm = rotate(w[1], -tm, rotate(w[0], -pm, f))
-                em = _wrap(sp1(w[2], f0, fm), lo[2], hi[2])
-                if _viol(pm, lo[0], hi[0]) + _viol(tm, lo[1], hi[1]) + _viol(em, lo[2], hi[2]) > 0.0:
-                    continue
-                u_m = rotate(w[0], pm, rotate(w[1], tm, u0))
-                f_m = rotate(w[0], pm, rotate(w[1], tm, rotate(w[2], em, f0)))
-                e_m = _angle(u_m, u) + _angle(f_m, f)
-                if e_m < best_e:
-                    best_e = e_m
-                    pb, tb, eb = pm, tm, em
-                    ok = True
-            err_b = best_e
-            if ok and err_b < err_a - _PLANE_MARGIN:
-                phi, theta, eps = pb, tb, eb
-        cand[k, 0] = phi
-        cand[k, 1] = theta
-        cand[k, 2] = eps
+        planes = sp2(w0, w1, w2, n_target) + sp2(w0, w1, w2, scale(n_target, -1.0))
+    else:
+        planes = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    a = _arm_branch(w0, w1, w2, u0_, f0_, lo, hi, u, f, t[0], t[1], sing, bend, n_target, planes)
+    b = _arm_branch(w0, w1, w2, u0_, f0_, lo, hi, u, f, t[2], t[3], sing, bend, n_target, planes)
+    return a + b
+
+
+# ---------------------------------------------------------------------------------------------- one frame
+
+#: The order of the rest-geometry tuple :func:`retarget_frame` takes (built by ``Retargeter``).
+PARAMS = (
+    "standing", "arm_idx", "arm_w", "arm_u0", "arm_f0", "arm_lo", "arm_hi", "leg_idx", "leg_w", "leg_lo",
+    "leg_hi", "leg_t0", "leg_s0", "leg_n0", "leg_L", "trunk_idx", "trunk_w", "neck_idx", "neck_w", "neck_lo",
+    "neck_hi", "eyes_cam", "R_cam_robot", "max_lean", "leg_bias", "hysteresis",
+)  # fmt: skip
 
 
 @njit(cache=True)
-def leg_features(hip, knee, ankle, out_d, out_n):
-    """The paper's leg representation in the hip frame: unit hip→heel d, leg-plane normal n; returns the
-    hip–heel distance as a fraction of the leg's length."""
-    thigh = np.empty(3)
-    calf = np.empty(3)
-    dv = np.empty(3)
-    for i in range(3):
-        thigh[i] = knee[i] - hip[i]
-        calf[i] = ankle[i] - knee[i]
-        dv[i] = ankle[i] - hip[i]
-    L = _norm(thigh) + _norm(calf)
-    d = _unit(dv)
-    s = min(max(_norm(dv) / max(L, 1e-9), 0.0), 1.0)
-    lat = np.zeros(3)
-    lat[1] = 1.0
-    ld = _dot(lat, d)
-    for i in range(3):
-        lat[i] -= d[i] * ld
-    lat = _unit(lat)
-    n_raw = _cross(_unit(thigh), _unit(calf))
-    bend = _norm(n_raw)
-    if _dot(n_raw, lat) < 0:
-        for i in range(3):
-            n_raw[i] = -n_raw[i]
-    wgt = _smooth(bend, _STRAIGHT_LO, _STRAIGHT_HI)
-    nr = _unit(n_raw)
-    n = np.empty(3)
-    for i in range(3):
-        n[i] = wgt * nr[i] + (1 - wgt) * lat[i]
-    nd = _dot(n, d)
-    for i in range(3):
-        n[i] -= d[i] * nd
-    n = _unit(n)
-    for i in range(3):
-        out_d[i] = d[i]
-        out_n[i] = n[i]
-    return s
-
-
-@njit(cache=True)
-def solve_frames(
-    P,
-    head_cam,
-    q_out,
-    branch_out,
-    branch_state,
-    standing,
-    arm_idx,
-    arm_w,
-    arm_u0,
-    arm_f0,
-    arm_lo,
-    arm_hi,
-    leg_idx,
-    leg_w,
-    leg_lo,
-    leg_hi,
-    leg_t0,
-    leg_s0,
-    leg_n0,
-    leg_L,
-    trunk_idx,
-    trunk_w,
-    neck_idx,
-    neck_w,
-    neck_lo,
-    neck_hi,
-    look_at,
-    eyes_cam,
-    R_cam_robot,
-    max_lean,
-    leg_bias,
-    hysteresis,
-):
-    """Joint angles for each frame of joint positions P (T, 20, 3) (already mirrored in face-to-face mode)."""
-    T = P.shape[0]
-    n_j = standing.shape[0]
-    ph = np.empty((20, 3))
-    Rh = np.empty((3, 3))
-    cand = np.empty((2, 3))
-    leg4 = np.empty(6)
-    ank = np.empty(2)
-    dd = np.empty(3)
-    nn = np.empty(3)
-    up = np.zeros(3)
-    up[2] = 1.0
-    ey = np.zeros(3)
-    ey[1] = 1.0
-    fwd = np.zeros(3)
-    fwd[0] = 1.0
-    cb, sb = math.cos(leg_bias), math.sin(leg_bias)
-    for t in range(T):
-        p = P[t]
-        for j in range(n_j):
-            q_out[t, j] = standing[j]
-        # hip frame
-        z = np.empty(3)
-        yv = np.empty(3)
-        for i in range(3):
-            z[i] = p[SC, i] - p[HC, i]
-            yv[i] = p[HL, i] - p[HR, i]
-        z = _unit(z)
-        yz = _dot(yv, z)
-        for i in range(3):
-            yv[i] -= yz * z[i]
-        yv = _unit(yv)
-        xv = _cross(yv, z)
-        for i in range(3):
-            Rh[i, 0] = xv[i]
-            Rh[i, 1] = yv[i]
-            Rh[i, 2] = z[i]
-        for j in range(20):
-            for i in range(3):
-                ph[j, i] = (
-                    (p[j, 0] - p[HC, 0]) * Rh[0, i] + (p[j, 1] - p[HC, 1]) * Rh[1, i] + (p[j, 2] - p[HC, 2]) * Rh[2, i]
-                )
-        if leg_bias != 0.0:
-            for hj, a, b in ((HL, KL, AL), (HR, KR, AR)):
-                for j in (a, b):
-                    rx = ph[j, 0] - ph[hj, 0]
-                    rz = ph[j, 2] - ph[hj, 2]
-                    ph[j, 0] = ph[hj, 0] + cb * rx - sb * rz
-                    ph[j, 2] = ph[hj, 2] + sb * rx + cb * rz
-        sl = np.empty(3)
-        for i in range(3):
-            sl[i] = ph[SL, i] - ph[SR, i]
-        sl = _unit(sl)
-        rho = 0.0
-        if trunk_idx >= 0:
-            rho = sp1(trunk_w, ey, sl)
-            q_out[t, trunk_idx] = rho
-        # arms
-        for side in range(2):
-            sh, el, wr = (SL, EL, WL) if side == 0 else (SR, ER, WR)
-            u = np.empty(3)
-            f = np.empty(3)
-            for i in range(3):
-                u[i] = ph[el, i] - ph[sh, i]
-                f[i] = ph[wr, i] - ph[el, i]
-            u = rotate(trunk_w, -rho, _unit(u))
-            f = rotate(trunk_w, -rho, _unit(f))
-            _arm_candidates(arm_w[side], arm_u0[side], arm_f0[side], arm_lo[side], arm_hi[side], u, f, cand)
-            viol = np.zeros(2)
-            score = np.zeros(2)
-            for k in range(2):
-                dist = 0.0
-                for j in range(3):
-                    viol[k] += _viol(cand[k, j], arm_lo[side, j], arm_hi[side, j])
-                    dd_ = cand[k, j] - standing[arm_idx[side, j]]
-                    dist += dd_ * dd_
-                score[k] = viol[k] * 100.0 + math.sqrt(dist)
-            cur = branch_state[side]
-            if cur < 0:
-                cur = 1 if score[1] < score[0] else 0
-            else:
-                vc = viol[cur]
-                vo = viol[1 - cur]
-                if vc > hysteresis and vo < vc - hysteresis:
-                    cur = 1 - cur
-            branch_state[side] = cur
-            branch_out[t, side] = cur
-            for j in range(3):
-                q_out[t, arm_idx[side, j]] = cand[cur, j]
-        # legs
-        for side in range(2):
-            hj, kj, aj = (HL, KL, AL) if side == 0 else (HR, KR, AR)
-            frac = leg_features(ph[hj], ph[kj], ph[aj], dd, nn)
-            leg_solve(
-                leg_w[side],
-                leg_lo[side],
-                leg_hi[side],
-                leg_t0[side],
-                leg_s0[side],
-                leg_n0[side],
-                leg_L[side, 0],
-                leg_L[side, 1],
-                dd,
-                nn,
-                frac,
-                leg4,
+def retarget_frame(p, head_cam, ph, rp, look_at, branch_state, q_row, branch_row):
+    """Joint angles ``q_row`` (n,) for one frame of joint positions p (20, 3) (already mirrored in face-to-face
+    mode); ``head_cam`` the operator's head in the camera frame (for the gaze), ``ph`` (20, 3) scratch, ``rp``
+    the rest geometry (:data:`PARAMS`), ``branch_state`` (2,) each arm's branch, carried over (-1: none yet)."""
+    (standing, arm_idx, arm_w, arm_u0, arm_f0, arm_lo, arm_hi, leg_idx, leg_w, leg_lo, leg_hi, leg_t0, leg_s0,
+     leg_n0, leg_L, trunk_idx, trunk_w, neck_idx, neck_w, neck_lo, neck_hi, eyes_cam, R_cam_robot, max_lean,
+     leg_bias, hysteresis) = rp  # fmt: skip
+    for j in range(standing.shape[0]):
+        q_row[j] = standing[j]
+    # hip frame
+    hc = v3(p[HC])
+    z = unit(sub(p[SC], hc))
+    yv = unit(reject(sub(p[HL], p[HR]), z))
+    xv = cross(yv, z)
+    for j in range(20):
+        r = sub(p[j], hc)
+        ph[j, 0] = dot(r, xv)
+        ph[j, 1] = dot(r, yv)
+        ph[j, 2] = dot(r, z)
+    if leg_bias != 0.0:
+        cb, sb = math.cos(leg_bias), math.sin(leg_bias)
+        for hj, a, b in ((HL, KL, AL), (HR, KR, AR)):
+            for j in (a, b):
+                rx = ph[j, 0] - ph[hj, 0]
+                rz = ph[j, 2] - ph[hj, 2]
+                ph[j, 0] = ph[hj, 0] + cb * rx - sb * rz
+                ph[j, 2] = ph[hj, 2] + sb * rx + cb * rz
+    sl = unit(sub(ph[SL], ph[SR]))
+    rho = 0.0
+    if trunk_idx >= 0:
+        rho = sp1(trunk_w, (0.0, 1.0, 0.0), sl)
+        q_row[trunk_idx] = rho
+    # arms
+    for side in range(2):
+        sh, el, wr = (SL, EL, WL) if side == 0 else (SR, ER, WR)
+        u = vrot(trunk_w, -rho, unit(sub(ph[el], ph[sh])))
+        f = vrot(trunk_w, -rho, unit(sub(ph[wr], ph[el])))
+        lo = arm_lo[side]
+        hi = arm_hi[side]
+        c = arm_candidates(arm_w[side], arm_u0[side], arm_f0[side], lo, hi, u, f)
+        viol0 = 0.0
+        viol1 = 0.0
+        dist0 = 0.0
+        dist1 = 0.0
+        for j in range(3):
+            s_j = standing[arm_idx[side, j]]
+            viol0 += _viol(c[j], lo[j], hi[j])
+            viol1 += _viol(c[3 + j], lo[j], hi[j])
+            dist0 += (c[j] - s_j) * (c[j] - s_j)
+            dist1 += (c[3 + j] - s_j) * (c[3 + j] - s_j)
+        score0 = viol0 * 100.0 + math.sqrt(dist0)
+        score1 = viol1 * 100.0 + math.sqrt(dist1)
+        cur = branch_state[side]
+        if cur < 0:
+            cur = 1 if score1 < score0 else 0
+        else:
+            vc = viol1 if cur == 1 else viol0
+            vo = viol0 if cur == 1 else viol1
+            if vc > hysteresis and vo < vc - hysteresis:
+                cur = 1 - cur
+        branch_state[side] = cur
+        branch_row[side] = cur
+        for j in range(3):
+            q_row[arm_idx[side, j]] = c[3 * cur + j]
+    # legs
+    for side in range(2):
+        hj, kj, aj = (HL, KL, AL) if side == 0 else (HR, KR, AR)
+        frac, d, n = leg_features(ph[hj], ph[kj], ph[aj])
+        w, lo, hi = leg_w[side], leg_lo[side], leg_hi[side]
+        y, r, pt, kn = leg_solve_t(w, lo, hi, leg_t0[side], leg_s0[side], leg_n0[side], leg_L[side, 0],
+                                   leg_L[side, 1], d, n, frac)  # fmt: skip
+        ap, ar = ankles_t(w, lo, hi, y, r, pt, kn, (0.0, 0.0, 1.0))
+        idx = leg_idx[side]
+        q_row[idx[0]] = y
+        q_row[idx[1]] = r
+        q_row[idx[2]] = pt
+        q_row[idx[3]] = kn
+        q_row[idx[4]] = ap
+        q_row[idx[5]] = ar
+    # neck
+    if neck_idx[0] >= 0:
+        if look_at:
+            vc_ = sub(head_cam, eyes_cam)
+            v = (
+                vc_[0] * R_cam_robot[0, 0] + vc_[1] * R_cam_robot[1, 0] + vc_[2] * R_cam_robot[2, 0],
+                vc_[0] * R_cam_robot[0, 1] + vc_[1] * R_cam_robot[1, 1] + vc_[2] * R_cam_robot[2, 1],
+                vc_[0] * R_cam_robot[0, 2] + vc_[1] * R_cam_robot[1, 2] + vc_[2] * R_cam_robot[2, 2],
             )
-            ankles_for_up(leg_w[side], leg_lo[side], leg_hi[side], leg4, up, ank)
-            leg4[4] = ank[0]
-            leg4[5] = ank[1]
-            for j in range(6):
-                q_out[t, leg_idx[side, j]] = leg4[j]
-        # neck
-        if neck_idx[0] >= 0:
-            v = np.empty(3)
-            if look_at:
-                vc_ = np.empty(3)
-                for i in range(3):
-                    vc_[i] = head_cam[t, i] - eyes_cam[i]
-                for i in range(3):
-                    v[i] = vc_[0] * R_cam_robot[0, i] + vc_[1] * R_cam_robot[1, i] + vc_[2] * R_cam_robot[2, i]
-            else:
-                hx = ph[HEAD, 0] - ph[SC, 0]
-                hz = ph[HEAD, 2] - ph[SC, 2]
-                lean = min(max(math.atan2(hx, hz), -max_lean), max_lean)
-                v[0] = math.cos(lean)
-                v[1] = 0.0
-                v[2] = -math.sin(lean)
-            v = _unit(rotate(trunk_w, -rho, v))
-            nc = np.empty((2, 2))
-            sp2(neck_w[0], neck_w[1], fwd, v, nc)
-            out2 = np.empty(2)
-            pick2(nc, neck_lo[0], neck_hi[0], neck_lo[1], neck_hi[1], out2)
-            q_out[t, neck_idx[0]] = out2[0]
-            q_out[t, neck_idx[1]] = out2[1]
+        else:
+            hx = ph[HEAD, 0] - ph[SC, 0]
+            hz = ph[HEAD, 2] - ph[SC, 2]
+            lean = min(max(math.atan2(hx, hz), -max_lean), max_lean)
+            v = (math.cos(lean), 0.0, -math.sin(lean))
+        v = unit(vrot(trunk_w, -rho, v))
+        a, b = pick2(sp2(v3(neck_w[0]), v3(neck_w[1]), (1.0, 0.0, 0.0), v), neck_lo[0], neck_hi[0], neck_lo[1],
+                     neck_hi[1])  # fmt: skip
+        q_row[neck_idx[0]] = a
+        q_row[neck_idx[1]] = b
+
+
+@njit(cache=True)
+def solve_frames(P, head_cam, rp, look_at, branch_state, q_out, branch_out):
+    """:func:`retarget_frame` for each frame of P (T, 20, 3) into q_out (T, n), branch_out (T, 2)."""
+    ph = np.empty((20, 3))
+    for t in range(P.shape[0]):
+        retarget_frame(P[t], head_cam[t], ph, rp, look_at, branch_state, q_out[t], branch_out[t])
 
 
 @njit(cache=True)
 def leg_solve_batch(w, lo, hi, t0, s0, n0, L1, L2, d, n, frac, out):
-    """:func:`leg_solve` for each row of d, n (T, 3) and frac (T,) into out (T, 4)."""
-    tmp = np.empty(4)
+    """:func:`leg_solve_t` for each row of d, n (T, 3) and frac (T,) into out (T, 4)."""
     for t in range(d.shape[0]):
-        leg_solve(w, lo, hi, t0, s0, n0, L1, L2, d[t], n[t], frac[t], tmp)
-        for j in range(4):
-            out[t, j] = tmp[j]
+        y, r, p, k = leg_solve_t(w, lo, hi, t0, s0, n0, L1, L2, d[t], n[t], frac[t])
+        out[t, 0] = y
+        out[t, 1] = r
+        out[t, 2] = p
+        out[t, 3] = k
 
 
 @njit(cache=True)
 def ankles_batch(w, lo, hi, leg4, up, out):
-    """:func:`ankles_for_up` for each row of leg4 (T, 4) and up (T, 3) into out (T, 2)."""
-    tmp = np.empty(2)
+    """:func:`ankles_t` for each row of leg4 (T, 4) and up (T, 3) into out (T, 2)."""
     for t in range(leg4.shape[0]):
-        ankles_for_up(w, lo, hi, leg4[t], up[t], tmp)
-        out[t, 0] = tmp[0]
-        out[t, 1] = tmp[1]
+        a, b = ankles_t(w, lo, hi, leg4[t, 0], leg4[t, 1], leg4[t, 2], leg4[t, 3], up[t])
+        out[t, 0] = a
+        out[t, 1] = b

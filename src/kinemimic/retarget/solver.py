@@ -196,6 +196,17 @@ class Retargeter:
             self._k_neck_w, self._k_neck_lo, self._k_neck_hi = np.zeros((2, 3)), np.zeros(2), np.zeros(2)
         self._k_standing = np.asarray(r.standing_q, dtype=f64)
         self._k_eyes = np.asarray(self.settings.robot_eyes_cam_m, dtype=f64)
+        st = self.settings
+        #: the rest geometry and settings as the kernel's tuple (order: ``kernel.PARAMS``)
+        self.params = (
+            self._k_standing, self._k_arm_idx, self._k_arm_w, self._k_arm_u0, self._k_arm_f0, self._k_arm_lo,
+            self._k_arm_hi, self._k_leg_idx, self._k_leg_w, self._k_leg_lo, self._k_leg_hi, self._k_leg_t0,
+            self._k_leg_s0, self._k_leg_n0, self._k_leg_L, self._k_trunk_idx, self._k_trunk_w, self._k_neck_idx,
+            self._k_neck_w, self._k_neck_lo, self._k_neck_hi, self._k_eyes, R_CAM_ROBOT_FACING,
+            float(np.deg2rad(st.max_head_lean_deg)), float(np.deg2rad(st.leg_pitch_bias_deg)),
+            float(np.deg2rad(st.branch_hysteresis_deg)),
+        )  # fmt: skip
+        assert len(self.params) == len(kernel.PARAMS)
 
     # ------------------------------------------------------------------------------------------------ public
 
@@ -215,41 +226,7 @@ class Retargeter:
         q = np.empty((T, self.robot.n))
         branch = np.empty((T, 2), np.int8)
         bstate = np.array([(state.branch.get(s, -1) if state is not None else -1) for s in ("l", "r")], np.int64)
-        st = self.settings
-        kernel.solve_frames(
-            P,
-            head_cam,
-            q,
-            branch,
-            bstate,
-            self._k_standing,
-            self._k_arm_idx,
-            self._k_arm_w,
-            self._k_arm_u0,
-            self._k_arm_f0,
-            self._k_arm_lo,
-            self._k_arm_hi,
-            self._k_leg_idx,
-            self._k_leg_w,
-            self._k_leg_lo,
-            self._k_leg_hi,
-            self._k_leg_t0,
-            self._k_leg_s0,
-            self._k_leg_n0,
-            self._k_leg_L,
-            self._k_trunk_idx,
-            self._k_trunk_w,
-            self._k_neck_idx,
-            self._k_neck_w,
-            self._k_neck_lo,
-            self._k_neck_hi,
-            mode == "mirror",
-            self._k_eyes,
-            R_CAM_ROBOT_FACING,
-            np.deg2rad(st.max_head_lean_deg),
-            np.deg2rad(st.leg_pitch_bias_deg),
-            np.deg2rad(st.branch_hysteresis_deg),
-        )
+        kernel.solve_frames(P, head_cam, self.params, mode == "mirror", bstate, q, branch)
         if state is not None:
             state.branch["l"], state.branch["r"] = int(bstate[0]), int(bstate[1])
         lo, hi = self.robot.lower_rad, self.robot.upper_rad
