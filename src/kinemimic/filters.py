@@ -73,41 +73,57 @@ class OutlierGate:
 
 
 @njit(cache=True)
+def gate_frame(p, t, last, last_t, count, max_speed, margin, persist, out, mask):  # fmt: skip
+    """One frame of :class:`OutlierGate`: p (20, 3) at time t into out (20, 3), mask (20,); state ``last``
+    (20, 3), ``last_t`` (1,) (NaN before the first frame), ``count`` (20,). Returns the joints rejected."""
+    if np.isnan(last_t[0]):
+        for j in range(p.shape[0]):
+            for k in range(3):
+                out[j, k] = p[j, k]
+                last[j, k] = p[j, k]
+            mask[j] = False
+        last_t[0] = t
+        return 0
+    rejected = 0
+    dt = max(t - last_t[0], 1e-3)
+    limit = max_speed * dt + margin
+    for j in range(p.shape[0]):
+        dx = p[j, 0] - last[j, 0]
+        dy = p[j, 1] - last[j, 1]
+        dz = p[j, 2] - last[j, 2]
+        bad = math.sqrt(dx * dx + dy * dy + dz * dz) > limit
+        if bad:
+            count[j] += 1
+            if count[j] >= persist:  # it stays there: the body really is there
+                bad = False
+                count[j] = 0
+        else:
+            count[j] = 0
+        mask[j] = bad
+        if bad:
+            rejected += 1
+            for k in range(3):
+                out[j, k] = last[j, k]
+        else:
+            for k in range(3):
+                out[j, k] = p[j, k]
+                last[j, k] = p[j, k]
+    last_t[0] = t
+    return rejected
+
+
+@njit(cache=True)
 def _gate_frames(P, t, last, last_t, count, max_speed, margin, persist, out, mask):  # fmt: skip
     rejected = 0
     for i in range(P.shape[0]):
-        if np.isnan(last_t[0]):
-            out[i] = P[i]
-            last[:] = P[i]
-            last_t[0] = t[i]
-            continue
-        dt = max(t[i] - last_t[0], 1e-3)
-        limit = max_speed * dt + margin
-        for j in range(P.shape[1]):
-            dx = P[i, j, 0] - last[j, 0]
-            dy = P[i, j, 1] - last[j, 1]
-            dz = P[i, j, 2] - last[j, 2]
-            bad = math.sqrt(dx * dx + dy * dy + dz * dz) > limit
-            if bad:
-                count[j] += 1
-                if count[j] >= persist:  # it stays there: the body really is there
-                    bad = False
-                    count[j] = 0
-            else:
-                count[j] = 0
-            mask[i, j] = bad
-            if bad:
-                rejected += 1
-                out[i, j] = last[j]
-            else:
-                out[i, j] = P[i, j]
-        last[:] = out[i]
-        last_t[0] = t[i]
+        rejected += gate_frame(P[i], t[i], last, last_t, count, max_speed, margin, persist, out[i], mask[i])
     return rejected
 
 
 class MovingAverage:
-    """Causal mean of the last ``window`` samples per joint; ``window`` is one length or one per joint (n,)."""
+    """Causal mean of the last ``window`` samples per joint; ``window`` is one length or one per joint (n,).
+    The samples sit in a ring buffer (``buf``, ``pos`` = next slot and samples seen) the compiled
+    :func:`average_frame` updates, so a whole sequence and one frame at a time give the same result."""
 
     def __init__(self, window: int | NDArray[np.integer] = 6) -> None:
         w = np.atleast_1d(np.asarray(window, dtype=np.int64))
@@ -115,50 +131,90 @@ class MovingAverage:
             raise ValueError("window must be at least 1")
         self.windows = w
         self.window = int(w.max())
+        self._n = 0
         self.reset()
 
     def reset(self) -> None:
-        self._buf: list[FloatArray] = []
+        self.buf = np.zeros((self.window, max(self._n, 1)))
+        self.pos = np.zeros(2, np.int64)
+
+    def ensure(self, n: int) -> None:
+        """Size the buffer for n joints (empties it if the size changes)."""
+        if self._n != n:
+            self._n = n
+            self.reset()
+        if self.windows.shape[0] != n:
+            self.windows = np.broadcast_to(self.windows, (n,)).copy()
 
     def step(self, q: FloatArray) -> FloatArray:
         return self.run(np.asarray(q, dtype=np.float64)[None])[0]
 
     def run(self, Q: FloatArray) -> FloatArray:
-        """Batch form over (T, n): the same causal mean, with a cumulative sum (no loop); continues from the
-        samples earlier calls left in the window."""
-        Q = np.asarray(Q, dtype=np.float64)
-        nb = len(self._buf)
-        ext = np.vstack([*self._buf, Q]) if nb else Q
-        c = np.cumsum(np.vstack([np.zeros((1, Q.shape[1])), ext]), axis=0)
-        end = np.arange(nb + 1, nb + Q.shape[0] + 1)[:, None]
-        w = np.broadcast_to(self.windows, (Q.shape[1],))[None, :]
-        lo = np.maximum(end - w, 0)
-        cols = np.arange(Q.shape[1])[None, :]
-        out = (c[end, cols] - c[lo, cols]) / (end - lo)
-        keep = ext[max(0, ext.shape[0] - (self.window - 1)) :] if self.window > 1 else ext[:0]
-        self._buf = [row.copy() for row in keep]
+        """Batch form over (T, n), continuing from the samples earlier calls left in the window."""
+        Q = np.ascontiguousarray(Q, dtype=np.float64)
+        self.ensure(Q.shape[1])
+        out = np.empty_like(Q)
+        _average_frames(Q, self.buf, self.pos, self.windows, out)
         return out
 
 
 @njit(cache=True)
-def _velocity_frames(Q, t, q_prev, t_prev, v_max, out, lim):  # fmt: skip
-    q = q_prev.copy()
-    last = t_prev
+def average_frame(q, buf, pos, windows, out):
+    """One sample q (n,) into the ring buffer ``buf`` (W, n); out (n,) the mean of each joint's last
+    ``windows[j]`` samples (fewer at the start)."""
+    W = buf.shape[0]
+    slot = pos[0]
+    for j in range(q.shape[0]):
+        buf[slot, j] = q[j]
+    pos[0] = (slot + 1) % W
+    seen = min(pos[1] + 1, W)
+    pos[1] = seen
+    for j in range(q.shape[0]):
+        m = min(windows[j], seen)
+        acc = 0.0
+        k = slot
+        for _ in range(m):
+            acc += buf[k, j]
+            k = k - 1 if k > 0 else W - 1
+        out[j] = acc / m
+
+
+@njit(cache=True)
+def _average_frames(Q, buf, pos, windows, out):
     for i in range(Q.shape[0]):
-        dt = max(t[i] - last, 0.0)
-        for j in range(Q.shape[1]):
-            step = v_max[j] * dt
-            d = Q[i, j] - q[j]
-            if d > step:
-                q[j] += step
-                lim[i, j] = True
-            elif d < -step:
-                q[j] -= step
-                lim[i, j] = True
-            else:
-                q[j] = Q[i, j]
-            out[i, j] = q[j]
-        last = t[i]
+        average_frame(Q[i], buf, pos, windows, out[i])
+
+
+@njit(cache=True)
+def velocity_frame(q, t, state_q, state_t, v_max, out, lim):
+    """One frame of :class:`VelocityLimit`: target q (n,) at time t into out (n,), lim (n,); state ``state_q``
+    (n,) the last output, ``state_t`` (2,) its time and whether there was one (0/1)."""
+    if state_t[1] == 0.0:
+        for j in range(q.shape[0]):
+            state_q[j] = q[j]
+        state_t[0] = t
+        state_t[1] = 1.0
+    dt = max(t - state_t[0], 0.0)
+    for j in range(q.shape[0]):
+        step = v_max[j] * dt
+        d = q[j] - state_q[j]
+        lim[j] = False
+        if d > step:
+            state_q[j] += step
+            lim[j] = True
+        elif d < -step:
+            state_q[j] -= step
+            lim[j] = True
+        else:
+            state_q[j] = q[j]
+        out[j] = state_q[j]
+    state_t[0] = t
+
+
+@njit(cache=True)
+def _velocity_frames(Q, t, state_q, state_t, v_max, out, lim):
+    for i in range(Q.shape[0]):
+        velocity_frame(Q[i], t[i], state_q, state_t, v_max, out[i], lim[i])
 
 
 def window_samples(
@@ -183,12 +239,16 @@ class VelocityLimit:
     """Each joint follows its target at most ``v_max`` rad/s."""
 
     def __init__(self, v_max_rad_s: FloatArray) -> None:
-        self.v_max = np.asarray(v_max_rad_s, dtype=np.float64)
+        self.v_max = np.ascontiguousarray(v_max_rad_s, dtype=np.float64)
         self.reset()
 
     def reset(self, q: FloatArray | None = None, t: float | None = None) -> None:
-        self._q = None if q is None else np.asarray(q, dtype=np.float64).copy()
-        self._t = t
+        """Forget the last output, or start from ``q`` at time ``t``."""
+        self.state_q = np.zeros(self.v_max.shape[0])
+        self.state_t = np.zeros(2)
+        if q is not None and t is not None:
+            self.state_q[:] = q
+            self.state_t[:] = (t, 1.0)
 
     def step(self, q: FloatArray, t: float) -> tuple[FloatArray, NDArray[np.bool_]]:
         out, lim = self.run(np.asarray(q, dtype=np.float64)[None], np.array([t], dtype=np.float64))
@@ -198,11 +258,7 @@ class VelocityLimit:
         """Batch form over (T, n) angles and (T,) times (compiled; the state carries on)."""
         Q = np.ascontiguousarray(Q, dtype=np.float64)
         t = np.ascontiguousarray(t, dtype=np.float64)
-        if self._q is None or self._t is None:
-            self._q, self._t = Q[0].copy(), float(t[0])
         out = np.empty_like(Q)
         lim = np.zeros(Q.shape, np.bool_)
-        _velocity_frames(Q, t, self._q, self._t, self.v_max, out, lim)
-        self._q = out[-1].copy()
-        self._t = float(t[-1])
+        _velocity_frames(Q, t, self.state_q, self.state_t, self.v_max, out, lim)
         return out, lim

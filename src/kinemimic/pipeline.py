@@ -12,14 +12,14 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from kinemimic import pipeline_kernel
 from kinemimic.balance import Balancer, BalanceResult, BalanceSettings, BalanceState
 from kinemimic.errors import ConfigError, InputFormatError
-from kinemimic.filters import FilterSettings, MovingAverage, OutlierGate, VelocityLimit, clamp, window_samples
+from kinemimic.filters import FilterSettings, MovingAverage, OutlierGate, VelocityLimit, window_samples
 from kinemimic.motion import MODES, JointCommand, Motion
-from kinemimic.retarget.human import mirror_positions
-from kinemimic.retarget.solver import _T_POSE, Retargeter, RetargetSettings, RetargetState
+from kinemimic.retarget.solver import _T_POSE, Retargeter, RetargetSettings
 from kinemimic.robot.model import RobotModel
-from kinemimic.skeleton import Joint, Skeleton, SkeletonSequence
+from kinemimic.skeleton import Skeleton, SkeletonSequence
 
 FloatArray = NDArray[np.float64]
 
@@ -58,32 +58,6 @@ class PipelineResult:
     stage_ms: dict[str, float]
 
 
-class UpEstimator:
-    """The world's up direction in the camera frame, for telling which foot is higher: a slow average
-    (time constant ``tau_s``) of the operator's spine direction, so a tilted sensor does not read as a lifted
-    foot while a bow or a lean of a few seconds hardly moves it."""
-
-    def __init__(self, tau_s: float = 8.0) -> None:
-        self.tau = tau_s
-        self._up: FloatArray | None = None
-        self._t: float | None = None
-
-    def run(self, P: FloatArray, t: FloatArray) -> FloatArray:
-        spine = P[:, Joint.SHOULDER_CENTER] - P[:, Joint.HIP_CENTER]
-        spine = spine / np.maximum(np.linalg.norm(spine, axis=1, keepdims=True), 1e-9)
-        out = np.empty_like(spine)
-        up = self._up if self._up is not None else spine[0]
-        last = self._t if self._t is not None else float(t[0])
-        ts = t.tolist()
-        for i in range(len(ts)):
-            a = min(max(ts[i] - last, 0.0) / self.tau, 1.0)
-            up = up + a * (spine[i] - up)
-            last = ts[i]
-            out[i] = up
-        self._up, self._t = up, last
-        return out / np.linalg.norm(out, axis=1, keepdims=True)
-
-
 class Pipeline:
     """The pipeline for one robot. ``run`` processes a sequence; ``step`` one fresh skeleton; ``hold`` a tick
     with no fresh skeleton."""
@@ -104,6 +78,9 @@ class Pipeline:
             cal[robot.joint_names.index(name)] = off
         self.calibration = cal
         self._mode = self.settings.mode
+        #: time constant (s) of the up estimate: a slow average of the operator's spine direction, so a
+        #: tilted sensor does not read as a lifted foot while a bow of a few seconds hardly moves it
+        self.up_tau_s = 8.0
         self.reset()
         # load every compiled stage now (a fraction of a second from the cache) rather than on the first frame
         self._process(_T_POSE[None], np.zeros(1))
@@ -119,7 +96,7 @@ class Pipeline:
             raise ConfigError(f"mode {mode!r}: choose one of {', '.join(MODES)}")
         if mode != self._mode:
             # sides swap: the branch memory of each arm no longer applies
-            self._rstate = RetargetState()
+            self._branch[:] = -1
         self._mode = mode
 
     def _leg_mask(self) -> NDArray[np.bool_]:
@@ -128,14 +105,16 @@ class Pipeline:
             legs[self.retargeter.legs[s].idx] = True
         return legs
 
-    def reset(self) -> None:
+    def reset(self, rate_hz: float | None = None) -> None:
+        """Forget every stage's state; ``rate_hz`` the rate of the frames to come (default: the stream's)."""
         f = self.settings.filters
         self._gate = OutlierGate(f.max_joint_speed_m_s, f.outlier_margin_m, f.persist)
-        self._avg = MovingAverage(window_samples(f, self.stream_rate_hz, self._leg_mask()))
+        self._avg = MovingAverage(window_samples(f, rate_hz or self.stream_rate_hz, self._leg_mask()))
+        self._avg.ensure(self.robot.n)
         self._vel = VelocityLimit(self.robot.max_velocity_rad_s)
-        self._rstate = RetargetState()
+        self._branch = np.full(2, -1, np.int64)
+        self._up_state = np.zeros(pipeline_kernel.UP_STATE_SIZE)
         self._bstate = BalanceState()
-        self._up = UpEstimator()
         self._last: JointCommand | None = None
         self.last_up_robot: FloatArray = np.array([0.0, 0.0, 1.0])
         self.limit_hits = 0
@@ -145,25 +124,31 @@ class Pipeline:
     def _process(
         self, P: FloatArray, t: FloatArray, imu_rp: FloatArray | None = None
     ) -> tuple[FloatArray, BalanceResult, FloatArray, NDArray[np.bool_], dict[str, float]]:
-        ms: dict[str, float] = {}
         c0 = time.perf_counter()
-        Pg, _ = self._gate.run(P, t)
+        T, n = P.shape[0], self.robot.n
+        Pg = np.empty((T, 20, 3))
+        mask = np.empty((T, 20), np.bool_)
+        raw = np.empty((T, n))
+        q = np.empty((T, n))
+        limited = np.empty((T, n), np.bool_)
+        heights = np.empty((T, 2))
+        g, a, v, f = self._gate, self._avg, self._vel, self.settings.filters
+        g.rejected += pipeline_kernel.front_frames(
+            P, t, self._mode == "mirror",
+            g._last, g._t, g._count, g.max_speed, g.margin, g.persist,
+            self.retargeter.params, self._branch,
+            a.window > 1, a.buf, a.pos, a.windows,
+            self.robot.lower_rad, self.robot.upper_rad, f.velocity_limit, v.v_max, v.state_q, v.state_t,
+            self._up_state, self.up_tau_s,
+            Pg, mask, raw, q, limited, heights,
+        )  # fmt: skip
         c1 = time.perf_counter()
-        res = self.retargeter.solve(Pg, self._rstate, self._mode)
-        c2 = time.perf_counter()
-        q = self._avg.run(res.q) if self._avg.window > 1 else res.q
-        q, limited = clamp(q, self.robot.lower_rad, self.robot.upper_rad)
-        if self.settings.filters.velocity_limit:
-            q, _ = self._vel.run(q, t)
-        c3 = time.perf_counter()
-        Pm = mirror_positions(Pg) if self._mode == "mirror" else Pg
-        up = self._up.run(Pm, t)
-        heights = np.einsum("tkj,tj->tk", Pm[:, [Joint.ANKLE_LEFT, Joint.ANKLE_RIGHT]], up)
         bal = self.balancer.run(q, t, heights, imu_rp, self._bstate)
-        qb, lim2 = clamp(bal.q, self.robot.lower_rad, self.robot.upper_rad)
-        c4 = time.perf_counter()
-        ms.update(gate=(c1 - c0) * 1e3, retarget=(c2 - c1) * 1e3, filters=(c3 - c2) * 1e3, balance=(c4 - c3) * 1e3)
-        return qb + self.calibration, bal, q, limited | lim2, ms
+        qb = np.clip(bal.q, self.robot.lower_rad, self.robot.upper_rad)
+        limited |= qb != bal.q
+        qb += self.calibration
+        c2 = time.perf_counter()
+        return qb, bal, q, limited, {"front": (c1 - c0) * 1e3, "balance": (c2 - c1) * 1e3}
 
     # --------------------------------------------------------------------------------------------- drivers
 
@@ -174,14 +159,13 @@ class Pipeline:
         tracked = seq.tracked
         if not tracked.any():
             raise InputFormatError(seq.source.get("path", "<sequence>"), None, "no frame has a tracked body")
-        P = np.array(seq.positions)
+        P = np.asarray(seq.positions, dtype=np.float64)
         idx = np.where(tracked, np.arange(len(seq)), -1)
         idx = np.maximum.accumulate(idx)
         idx[idx < 0] = int(np.argmax(tracked))
-        P = P[idx]
-        t = np.asarray(seq.t, dtype=np.float64)
-        self.reset()
-        self._avg = MovingAverage(window_samples(self.settings.filters, seq.fps, self._leg_mask()))
+        P = np.ascontiguousarray(P[idx])
+        t = np.ascontiguousarray(seq.t, dtype=np.float64)
+        self.reset(seq.fps)
         c0 = time.perf_counter()
         q, bal, q_unbal, limited, ms = self._process(P, t, imu_rp)
         elapsed = time.perf_counter() - c0
@@ -211,8 +195,8 @@ class Pipeline:
 
     def step(self, skeleton: Skeleton, imu_rp: tuple[float, float] | None = None) -> JointCommand:
         """One fresh skeleton → one command (state carried to the next call)."""
-        P = np.asarray(skeleton.positions)[None]
-        t = np.array([skeleton.t])
+        P = np.asarray(skeleton.positions, dtype=np.float64).reshape(1, 20, 3)
+        t = np.array([skeleton.t], dtype=np.float64)
         imu = None if imu_rp is None else np.asarray(imu_rp, dtype=np.float64).reshape(1, 2)
         q, bal, _, limited, _ = self._process(P, t, imu)
         cmd = JointCommand(

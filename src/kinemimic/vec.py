@@ -75,6 +75,14 @@ def rotate(w, theta, v):
 
 
 @njit(cache=True)
+def rot_cs(w, c, s, v):
+    """:func:`rotate` with the angle given by its cosine and sine (rotating by -theta: pass -s)."""
+    k = dot(w, v) * (1.0 - c)
+    x = cross(w, v)
+    return (v[0] * c + x[0] * s + w[0] * k, v[1] * c + x[1] * s + w[1] * k, v[2] * c + x[2] * s + w[2] * k)
+
+
+@njit(cache=True)
 def angle(a, b):
     """The angle between a and b (rad)."""
     c = dot(a, b) / max(norm(a) * norm(b), 1e-12)

@@ -14,7 +14,7 @@ import math
 import numpy as np
 from numba import njit
 
-from kinemimic.vec import add, angle, axpy, cross, dot, norm, reject, scale, sub, unit, v3
+from kinemimic.vec import add, angle, axpy, cross, dot, norm, reject, rot_cs, scale, sub, unit, v3
 from kinemimic.vec import rotate as vrot
 
 # Kinect joint indices
@@ -150,18 +150,19 @@ def leg_solve_t(w, lo, hi, t0, s0, n0, L1, L2, d, n, frac):
     frac, for one leg whose rest axes are w (6, 3)."""
     D = min(max(frac * (L1 + L2), abs(L1 - L2) + 1e-6), (L1 + L2) * (1 - 1e-9))
     cb = min(max((L1 * L1 + D * D - L2 * L2) / (2 * L1 * D), -1.0), 1.0)
-    beta = math.acos(cb)
-    thigh = vrot(n, -beta, d)
+    thigh = rot_cs(n, cb, -math.sqrt(max(1.0 - cb * cb, 0.0)), d)
     shank = unit(sub(scale(d, D), scale(thigh, L1)))
     w0 = v3(w[0])
     w1 = v3(w[1])
     w2 = v3(w[2])
     y, r = pick2(sp2(w0, w1, n0, n), lo[0], hi[0], lo[1], hi[1])
-    tl = vrot(w1, -r, vrot(w0, -y, thigh))
-    pitch = sp1(w2, t0, tl)
-    sl = vrot(w2, -pitch, vrot(w1, -r, vrot(w0, -y, shank)))
+    cy, sy = math.cos(y), math.sin(y)
+    cr, sr = math.cos(r), math.sin(r)
+    tl = rot_cs(w1, cr, -sr, rot_cs(w0, cy, -sy, thigh))
+    pitch = _wrap(sp1(w2, t0, tl), lo[2], hi[2])
+    sl = vrot(w2, -pitch, rot_cs(w1, cr, -sr, rot_cs(w0, cy, -sy, shank)))
     knee = sp1(w[3], s0, sl)
-    return _wrap(y, lo[0], hi[0]), _wrap(r, lo[1], hi[1]), _wrap(pitch, lo[2], hi[2]), _wrap(knee, lo[3], hi[3])
+    return y, r, pitch, _wrap(knee, lo[3], hi[3])
 
 
 @njit(cache=True)
@@ -220,23 +221,24 @@ def leg_features(hip, knee, ankle):
 @njit(cache=True)
 def _arm_branch(w0, w1, w2, u0, f0, lo, hi, u, f, t_phi, t_theta, sing, bend, n_target, planes):
     """One solution branch of an arm: upper arm exact (the forearm projected on the elbow's plane), blended
-    near the shoulder's singularity; where the arm is bent, the plane-matching alternative when better."""
+    near the shoulder's singularity; where the arm is bent, the plane-matching alternative when better.
+    (Each angle's cosine and sine are taken once: trigonometry is most of an arm's cost.)"""
     e_b = vrot(w1, t_theta, w2)
     phi_f = sp1(w0, e_b, n_target)
     if abs(phi_f) > math.pi / 2:
         phi_f = phi_f - math.pi * math.copysign(1.0, phi_f)
     phi_alt = bend * phi_f
-    phi = t_phi + (1.0 - sing) * _angwrap(phi_alt - t_phi)
-    ul = vrot(w0, -phi, u)
-    theta = sp1(w1, u0, ul)
-    fl = vrot(w1, -theta, vrot(w0, -phi, f))
-    eps = sp1(w2, f0, fl)
-    phi = _wrap(phi, lo[0], hi[0])
-    theta = _wrap(theta, lo[1], hi[1])
-    eps = _wrap(eps, lo[2], hi[2])
+    phi = _wrap(t_phi + (1.0 - sing) * _angwrap(phi_alt - t_phi), lo[0], hi[0])
+    cp, sp = math.cos(phi), math.sin(phi)
+    ul = rot_cs(w0, cp, -sp, u)
+    theta = _wrap(sp1(w1, u0, ul), lo[1], hi[1])
+    ct, st = math.cos(theta), math.sin(theta)
+    fl = rot_cs(w1, ct, -st, rot_cs(w0, cp, -sp, f))
+    eps = _wrap(sp1(w2, f0, fl), lo[2], hi[2])
     if bend > 0.999:
-        f_r = vrot(w0, phi, vrot(w1, theta, vrot(w2, eps, f0)))
-        u_r = vrot(w0, phi, vrot(w1, theta, u0))
+        ce, se = math.cos(eps), math.sin(eps)
+        u_r = rot_cs(w0, cp, sp, rot_cs(w1, ct, st, u0))
+        f_r = rot_cs(w0, cp, sp, rot_cs(w1, ct, st, rot_cs(w2, ce, se, f0)))
         err_a = angle(u_r, u) + angle(f_r, f)
         best_e = 1e300
         pb, tb, eb = phi, theta, eps
@@ -244,12 +246,17 @@ def _arm_branch(w0, w1, w2, u0, f0, lo, hi, u, f, t_phi, t_theta, sing, bend, n_
         for m in range(4):
             pm = _wrap(planes[2 * m], lo[0], hi[0])
             tm = _wrap(planes[2 * m + 1], lo[1], hi[1])
-            fm = vrot(w1, -tm, vrot(w0, -pm, f))
-            em = _wrap(sp1(w2, f0, fm), lo[2], hi[2])
-            if _viol(pm, lo[0], hi[0]) + _viol(tm, lo[1], hi[1]) + _viol(em, lo[2], hi[2]) > 0.0:
+            if _viol(pm, lo[0], hi[0]) + _viol(tm, lo[1], hi[1]) > 0.0:
                 continue
-            u_m = vrot(w0, pm, vrot(w1, tm, u0))
-            f_m = vrot(w0, pm, vrot(w1, tm, vrot(w2, em, f0)))
+            cpm, spm = math.cos(pm), math.sin(pm)
+            ctm, stm = math.cos(tm), math.sin(tm)
+            fm = rot_cs(w1, ctm, -stm, rot_cs(w0, cpm, -spm, f))
+            em = _wrap(sp1(w2, f0, fm), lo[2], hi[2])
+            if _viol(em, lo[2], hi[2]) > 0.0:
+                continue
+            cem, sem = math.cos(em), math.sin(em)
+            u_m = rot_cs(w0, cpm, spm, rot_cs(w1, ctm, stm, u0))
+            f_m = rot_cs(w0, cpm, spm, rot_cs(w1, ctm, stm, rot_cs(w2, cem, sem, f0)))
             e_m = angle(u_m, u) + angle(f_m, f)
             if e_m < best_e:
                 best_e = e_m

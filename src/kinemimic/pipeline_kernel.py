@@ -1,0 +1,97 @@
+"""The pipeline's stages before balance, fused into one compiled loop over frames: outlier gate → (mirror) →
+closed-form retargeting → moving average → joint limits → velocity limit → the world's up direction and the
+operator's ankle heights along it. One call serves a whole recording (batch) and one frame (streaming): every
+stage's state lives in arrays the caller keeps, so both paths run the same code.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from kinemimic.filters import average_frame, gate_frame, velocity_frame
+from kinemimic.retarget.kernel import retarget_frame
+from kinemimic.skeleton import MIRROR_INDEX, Joint
+
+_MIRROR = tuple(int(j) for j in MIRROR_INDEX)
+_HC, _SC = int(Joint.HIP_CENTER), int(Joint.SHOULDER_CENTER)
+_AL, _AR = int(Joint.ANKLE_LEFT), int(Joint.ANKLE_RIGHT)
+
+#: the up estimator's state: up (x, y, z), time of the last frame, started (0/1)
+UP_STATE_SIZE = 5
+
+
+@njit(cache=True)
+def up_frame(p, t, tau, st):
+    """One frame of the up estimator: a slow average (time constant ``tau`` s) of the operator's spine
+    direction in p (20, 3), so a tilted sensor does not read as a lifted foot while a bow of a few seconds
+    hardly moves it. Returns the unit up (a tuple); state ``st`` (:data:`UP_STATE_SIZE`,)."""
+    sx = p[_SC, 0] - p[_HC, 0]
+    sy = p[_SC, 1] - p[_HC, 1]
+    sz = p[_SC, 2] - p[_HC, 2]
+    n = max(math.sqrt(sx * sx + sy * sy + sz * sz), 1e-9)
+    sx, sy, sz = sx / n, sy / n, sz / n
+    if st[4] == 0.0:
+        st[0], st[1], st[2], st[3], st[4] = sx, sy, sz, t, 1.0
+    a = min(max(t - st[3], 0.0) / tau, 1.0)
+    st[0] += a * (sx - st[0])
+    st[1] += a * (sy - st[1])
+    st[2] += a * (sz - st[2])
+    st[3] = t
+    m = max(math.sqrt(st[0] * st[0] + st[1] * st[1] + st[2] * st[2]), 1e-12)
+    return st[0] / m, st[1] / m, st[2] / m
+
+
+@njit(cache=True)
+def front_frames(
+    P, t, mirror,
+    gate_last, gate_t, gate_count, max_speed, margin, persist,
+    rp, branch_state,
+    avg_on, avg_buf, avg_pos, windows,
+    lower, upper, vel_on, v_max, vel_q, vel_t,
+    up_st, up_tau,
+    out_pg, out_mask, out_raw, out_q, out_limited, out_heights,
+):  # fmt: skip
+    """Every stage before balance for each frame of P (T, 20, 3) at times t (T,): gated positions ``out_pg``,
+    rejected joints ``out_mask`` (T, 20), retargeted angles ``out_raw`` (T, n), filtered and limited angles
+    ``out_q`` (T, n), where a limit bit ``out_limited`` (T, n), the operator's ankle heights (left, right) along
+    the estimated up ``out_heights`` (T, 2). Returns the number of rejected joints."""
+    n = out_q.shape[1]
+    pm = np.empty((20, 3))
+    ph = np.empty((20, 3))
+    avg = np.empty(n)
+    vel_lim = np.empty(n, np.bool_)
+    branch_row = np.empty(2, np.int8)
+    rejected = 0
+    for i in range(P.shape[0]):
+        pg = out_pg[i]
+        rejected += gate_frame(P[i], t[i], gate_last, gate_t, gate_count, max_speed, margin, persist, pg,
+                               out_mask[i])  # fmt: skip
+        if mirror:
+            for j in range(20):
+                k = _MIRROR[j]
+                pm[j, 0] = -pg[k, 0]
+                pm[j, 1] = pg[k, 1]
+                pm[j, 2] = pg[k, 2]
+        else:
+            pm[:] = pg
+        raw = out_raw[i]
+        retarget_frame(pm, pg[3], ph, rp, mirror, branch_state, raw, branch_row)
+        q = out_q[i]
+        lim = out_limited[i]
+        if avg_on:
+            average_frame(raw, avg_buf, avg_pos, windows, avg)
+        else:
+            avg[:] = raw
+        for j in range(n):
+            x = min(max(avg[j], lower[j]), upper[j])
+            lim[j] = x != avg[j]
+            q[j] = x
+        if vel_on:
+            velocity_frame(q, t[i], vel_q, vel_t, v_max, q, vel_lim)
+        ux, uy, uz = up_frame(pm, t[i], up_tau, up_st)
+        out_heights[i, 0] = pm[_AL, 0] * ux + pm[_AL, 1] * uy + pm[_AL, 2] * uz
+        out_heights[i, 1] = pm[_AR, 0] * ux + pm[_AR, 1] * uy + pm[_AR, 2] * uz
+    return rejected
