@@ -196,20 +196,24 @@ def ankles_for_up(w, lo, hi, leg4, up, out):
 
 
 @njit(cache=True)
-def leg_features(hip, knee, ankle):
-    """The paper's leg representation in the hip frame: the hip–heel distance as a fraction of the leg's
-    length, the unit hip→heel direction d and the leg-plane normal n."""
-    thigh = sub(knee, hip)
-    calf = sub(ankle, knee)
-    dv = sub(ankle, hip)
-    L = norm(thigh) + norm(calf)
+def leg_features(hip, knee, ankle, L1, L2):
+    """The paper's leg representation in the hip frame, for a robot leg of thigh and shank lengths L1, L2: the
+    hip–heel distance as a fraction of the leg's length, the unit hip→heel direction d and the leg-plane
+    normal n. The hip→heel line is the robot's own (L1 along the operator's thigh, then L2 along the shank),
+    so the law of cosines gives back the operator's segment directions whatever the leg proportions."""
+    tu = unit(sub(knee, hip))
+    cu = unit(sub(ankle, knee))
+    dv = axpy(scale(tu, L1), L2, cu)
     d = unit(dv)
-    s = min(max(norm(dv) / max(L, 1e-9), 0.0), 1.0)
+    s = min(max(norm(dv) / max(L1 + L2, 1e-9), 0.0), 1.0)
     lat = unit(reject((0.0, 1.0, 0.0), d))
-    n_raw = cross(unit(thigh), unit(calf))
+    n_raw = cross(tu, cu)
     bend = norm(n_raw)
     if dot(n_raw, lat) < 0:
+        # bent backwards (hyperextended, or sensor noise on a straight leg): a knee that only flexes does
+        # best straight along the hip→heel line, half the bend off on each segment
         n_raw = scale(n_raw, -1.0)
+        s = 1.0
     wgt = _smooth(bend, _STRAIGHT_LO, _STRAIGHT_HI)
     n = add(scale(unit(n_raw), wgt), scale(lat, 1 - wgt))
     return s, d, unit(reject(n, d))
@@ -374,7 +378,7 @@ def retarget_frame(p, head_cam, ph, rp, look_at, branch_state, q_row, branch_row
     # legs
     for side in range(2):
         hj, kj, aj = (HL, KL, AL) if side == 0 else (HR, KR, AR)
-        frac, d, n = leg_features(ph[hj], ph[kj], ph[aj])
+        frac, d, n = leg_features(ph[hj], ph[kj], ph[aj], leg_L[side, 0], leg_L[side, 1])
         w, lo, hi = leg_w[side], leg_lo[side], leg_hi[side]
         y, r, pt, kn = leg_solve_t(w, lo, hi, leg_t0[side], leg_s0[side], leg_n0[side], leg_L[side, 0],
                                    leg_L[side, 1], d, n, frac)  # fmt: skip

@@ -16,7 +16,10 @@ conventions of a robot never appear in code:
 - **neck** (§4.2): the robot looks at the operator's head, triangulated from where the robot stands relative
   to the sensor (face to face); in show mode the robot faces the audience and copies the head's forward lean.
 - **leg** (§4.3): hip (yaw, roll, pitch) from the hip→heel direction and the leg plane's normal; the knee by
-  the law of cosines from the hip–heel distance as a fraction of the leg's length; the toe neutral.
+  the law of cosines from the hip–heel distance as a fraction of the leg's length; the toe neutral. The
+  hip→heel line is drawn with the robot's thigh and shank lengths along the operator's thigh and shank, so
+  the segments come out in the operator's directions whatever the proportions; a knee bent backwards
+  (hyperextended, which a one-way knee cannot copy) is taken as straight.
 - **ankles**: feet flat on the pelvis's ground plane here; the balance stage (§5) sets them.
 """
 

@@ -10,9 +10,8 @@ angles mean exactly what the retargeting recovers:
 - each arm: upper arm ``R_y(pitch) R_x(roll) (−z)`` in S, forearm ``R_y(pitch) R_x(roll) R_y(elbow) (−z)``
   (pitch −90° is an arm raised forward, left roll +90° a left arm out sideways, a forearm bent forward at a
   hanging arm is elbow < 0);
-- each leg, in the paper's representation (§4.3): a reference leg of equal thigh and shank posed by
-  ``R_z(yaw) R_x(roll) R_y(pitch)`` and ``knee`` defines the hip→heel direction, the leg plane and the
-  hip–heel distance as a fraction of the leg's length; the person's own thigh and calf are fitted to those;
+- each leg: thigh ``R_z(yaw) R_x(roll) R_y(pitch) (−z)``, shank ``R_z(yaw) R_x(roll) R_y(pitch) R_y(knee) (−z)``,
+  each as long as the person's own;
 - the head leans forward by ``head_lean``.
 
 All angles in degrees in keyframes, radians in :func:`skeleton_from_angles`.
@@ -153,22 +152,12 @@ def skeleton_from_angles(
         ("r", -1.0, (J.HIP_RIGHT, J.KNEE_RIGHT, J.ANKLE_RIGHT, J.FOOT_RIGHT)),
     ):
         R_leg = rot_z(a[f"{side}_hip_yaw"]) @ rot_x(a[f"{side}_hip_roll"]) @ rot_y(a[f"{side}_hip_pitch"])
-        thigh_c = _apply(R_leg, down)
-        shank_c = _apply(R_leg @ rot_y(a[f"{side}_knee"]), down)
-        dvec = thigh_c + shank_c
-        frac = np.linalg.norm(dvec, axis=-1) / 2.0
-        d = dvec / np.maximum(np.linalg.norm(dvec, axis=-1, keepdims=True), 1e-12)
-        n = _apply(R_leg, np.array([0.0, 1.0, 0.0]))
-        L1, L2 = body.thigh, body.shank
-        D = np.clip(frac * (L1 + L2), abs(L1 - L2) + 1e-6, L1 + L2)
-        beta = np.arccos(np.clip((L1**2 + D**2 - L2**2) / (2 * L1 * D), -1.0, 1.0))
-        # thigh = d rotated about n by -beta (towards the front of the leg plane)
-        c, s_ = np.cos(-beta)[:, None], np.sin(-beta)[:, None]
-        thigh = d * c + np.cross(n, d) * s_ + n * np.sum(n * d, -1, keepdims=True) * (1 - c)
+        thigh = _apply(R_leg, down)
+        shank = _apply(R_leg @ rot_y(a[f"{side}_knee"]), down)
         hip_h = np.array([0.0, sgn * body.hip_width / 2, -0.06])
         p[:, hj] = _apply(R_H, hip_h)
-        p[:, kj] = p[:, hj] + _apply(R_H, L1 * thigh)
-        p[:, aj] = p[:, hj] + _apply(R_H, D[:, None] * d)
+        p[:, kj] = p[:, hj] + _apply(R_H, body.thigh * thigh)
+        p[:, aj] = p[:, kj] + _apply(R_H, body.shank * shank)
         # the foot flat on the floor, pointing where the leg's yaw turns it
         yaw_total = a["body_yaw"] + a[f"{side}_hip_yaw"]
         fwd = _apply(R_CAM_FACING @ rot_z(yaw_total), np.array([1.0, 0.0, 0.0]))
