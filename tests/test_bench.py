@@ -107,5 +107,22 @@ def test_structural_floor_is_never_above_the_poses_it_starts_from(shared: Path) 
         from kinemimic.metrics import human_segments
 
         h = human_segments(p)
-        pair = floor.pair_errors(c, q[:, c.joints], np.stack([h[a], h[b]], axis=1))
+        pair = floor.pair_errors(c, q[:, c.joints], floor.targets(c, h, floor.trunk_rotations(h["trunk"])))
         assert np.allclose(pair[:, 0], ref[a], atol=1e-4) and np.allclose(pair[:, 1], ref[b], atol=1e-4)
+
+
+def test_floor_with_a_free_trunk_is_the_looser_bound(shared: Path) -> None:
+    """Letting each arm turn the trunk its own way can only lower the arms' floor; the legs do not change."""
+    from kinemimic.sources import load
+
+    robot = RobotModel.load("mbot")
+    p = np.asarray(load(shared / "data" / "msrc12" / "P3_1_9_p10.csv").only_tracked().positions)[::90]
+    q = robot.clip(Retargeter(robot).solve(p).q)
+    held = StructuralFloor(robot, grid_size=2000).errors_deg(p, starts=[q])
+    free = StructuralFloor(robot, grid_size=2000, free_trunk=True).errors_deg(p, starts=[q])
+    for s in ("l", "r"):
+        arm_h = held[f"{s}_upper_arm"] + held[f"{s}_forearm"]
+        arm_f = free[f"{s}_upper_arm"] + free[f"{s}_forearm"]
+        assert np.all(arm_f <= arm_h + 1e-4)
+        assert arm_f.mean() < arm_h.mean()
+        assert np.allclose(held[f"{s}_thigh"] + held[f"{s}_shank"], free[f"{s}_thigh"] + free[f"{s}_shank"], atol=1e-3)

@@ -147,9 +147,11 @@ def _skew(w: FloatArray) -> FloatArray:
 class StructuralFloor:
     """The best fidelity any pose of a robot's limbs can reach, per frame and limb, found by optimization.
 
-    For each limb (arm: upper arm + forearm; leg: thigh + shank) the variables are every joint that moves it
-    (for the M-bot's arms this includes the trunk roll, so the floor stays a lower bound where both arms
-    would want different trunk rolls), within the profile's limits. The objective is the metric's own: the sum
+    For each limb (arm: upper arm + forearm; leg: thigh + shank) the variables are the limb's own joints
+    (every joint that moves it, less the trunk roll), within the profile's limits. The trunk roll, which
+    moves both arms and is scored as a segment of its own, is held at the angle that matches the operator's
+    shoulder line best (within its limits): letting each arm turn the trunk its own way would bound no pose
+    the robot can take (the looser bound is ``free_trunk=True``). The objective is the metric's own: the sum
     of the two segments' angles (deg) between the robot's direction in the pelvis frame and the human's in the
     hip frame, the robot's forward kinematics by products of exponentials from its rest geometry. A dense grid
     over the limb's joints (``grid_size`` points) gives the ``refine`` best starting points; they, and any
@@ -158,7 +160,14 @@ class StructuralFloor:
     to ``tol_rad``.
     """
 
-    def __init__(self, robot: RobotModel, grid_size: int = 20000, refine: int = 2, tol_rad: float = 5e-4) -> None:
+    def __init__(
+        self,
+        robot: RobotModel,
+        grid_size: int = 20000,
+        refine: int = 2,
+        tol_rad: float = 5e-4,
+        free_trunk: bool = False,
+    ) -> None:
         self.robot = robot
         self.grid_size = grid_size
         self.refine = refine
@@ -193,6 +202,8 @@ class StructuralFloor:
             b = int(m.site_bodyid[robot.sites[key]])
             return np.array(rest.site[key]), {i for i in range(robot.n) if int(jbody[i]) in ancestors(b)}
 
+        self.trunk = robot.role("trunk_roll")
+        held = set() if free_trunk or self.trunk is None else {self.trunk}
         self.chains: list[_Chain] = []
         for s in ("l", "r"):
             for segs, pts in (
@@ -207,7 +218,7 @@ class StructuralFloor:
             ):
                 located = [point(k, key) for k, key in pts]
                 joints = sorted(
-                    set().union(*(mv for _, mv in located)), key=lambda i: (int(depth[jbody[i]]), int(jid[i]))
+                    set().union(*(mv for _, mv in located)) - held, key=lambda i: (int(depth[jbody[i]]), int(jid[i]))
                 )
                 pos = {j: k for k, j in enumerate(joints)}
                 moved_by = tuple(
@@ -266,11 +277,12 @@ class StructuralFloor:
         segments at the pose that minimises their sum. ``starts``: poses (T, n) to refine from as well."""
         H = human_segments(np.asarray(p_cam), mode)
         T = len(p_cam)
+        trunk_R = self.trunk_rotations(H["trunk"])
         out = {s: np.empty(T) for c in self.chains for s in c.segments}
         for c in self.chains:
             grid, step0 = self._grid(c)
             gdir = self.directions(c, grid)  # (G, 2, 3), the same for every frame
-            h_all = np.stack([H[c.segments[0]], H[c.segments[1]]], axis=1)  # (T, 2, 3)
+            h_all = self.targets(c, H, trunk_R)
             for t0 in range(0, T, chunk):
                 h = h_all[t0 : t0 + chunk]
                 cosang = np.einsum("gki,tki->tgk", gdir, h)
@@ -286,6 +298,30 @@ class StructuralFloor:
                 out[c.segments[0]][t0 : t0 + chunk] = pick[:, 0]
                 out[c.segments[1]][t0 : t0 + chunk] = pick[:, 1]
         return out
+
+    def targets(self, c: _Chain, H: dict[str, FloatArray], trunk_R: FloatArray | None) -> FloatArray:
+        """The human directions (T, 2, 3) limb ``c``'s own joints must reach: the metric's, and for an arm
+        expressed in the frame of the held trunk roll (``trunk_R`` from :meth:`trunk_rotations`)."""
+        h = np.stack([H[c.segments[0]], H[c.segments[1]]], axis=1)
+        if trunk_R is not None and c.segments[0].endswith("upper_arm"):
+            h = np.einsum("tji,tkj->tki", trunk_R, h)
+        return h
+
+    def trunk_rotations(self, sl: FloatArray) -> FloatArray | None:
+        """Per frame (T, 3, 3), the rotation of the trunk roll held at the angle that best matches the
+        operator's shoulder line ``sl`` (T, 3) (None when the trunk roll is a variable or the robot has none)."""
+        if self.trunk is None or any(self.trunk in c.joints for c in self.chains):
+            return None
+        r = self.robot
+        w = np.asarray(r.rest.axis[self.trunk], dtype=np.float64)
+        a = r.rest.anchor[r.roles["l_shoulder_pitch"]] - r.rest.anchor[r.roles["r_shoulder_pitch"]]
+        a = a - w * (a @ w)
+        b = sl - np.outer(sl @ w, w)
+        ang = np.arctan2(np.cross(a, b) @ w, b @ a)
+        ang = np.clip(ang, r.lower_rad[self.trunk], r.upper_rad[self.trunk])
+        c, s_ = np.cos(ang)[:, None, None], np.sin(ang)[:, None, None]
+        K = _skew(w)
+        return np.eye(3) + s_ * K + (1 - c) * (K @ K)
 
     def _pattern_search(self, c: _Chain, x: FloatArray, h: FloatArray, step0: FloatArray) -> FloatArray:
         """Bounded pattern search from ``x`` (t, S, d), all frames and starts at once: move to the best of
