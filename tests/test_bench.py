@@ -54,6 +54,10 @@ def test_quick_bench_json_has_every_key_finite_and_positive(shared: Path, capsys
                 assert math.isfinite(v) and v >= 0, (name, who, g)
         for g in r["goals"].values():
             assert isinstance(g["met"], bool)
+    # the live loop ran on the real clock: at 50 Hz for 2 s (then its ramp to the safe pose)
+    loop = result["loop"]
+    assert loop["ticks"] >= 90 and 0 <= loop["missed_ticks"] < loop["ticks"]
+    assert loop["jitter_ms_p99"] >= loop["jitter_ms_p50"] >= 0 and _positive(loop["compute_ms_p50"])
 
 
 def test_bench_text_output_and_bad_options(shared: Path, capsys) -> None:
@@ -62,6 +66,8 @@ def test_bench_text_output_and_bad_options(shared: Path, capsys) -> None:
     assert "--files 0" in capsys.readouterr().err
     assert main(["bench", "--robot", "no-such-robot", "--quick"]) == 2
     assert "no-such-robot" in capsys.readouterr().err
+    assert main(["bench", "--quick", "--loop-seconds", "-1"]) == 2
+    assert "--loop-seconds -1" in capsys.readouterr().err
 
 
 def test_numpy_floor_frame_is_the_segment_directions(shared: Path) -> None:

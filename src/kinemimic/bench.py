@@ -362,7 +362,7 @@ class BenchSettings:
     rather than failing when their MJCF is not found; ``files``: how many recordings (sorted by name; None:
     all); ``max_frames``: tracked frames kept per recording (None: all); ``floor_frames``: frames of the
     structural floor's subsample, evenly spaced over all frames; ``data_dir``: the MSRC-12 folder (default the
-    shared data's).
+    shared data's); ``loop_seconds``: how long the live loop runs for its jitter (0: not measured).
     """
 
     robots: tuple[str, ...] = ("mbot", "op3")
@@ -371,11 +371,12 @@ class BenchSettings:
     max_frames: int | None = None
     floor_frames: int = 400
     data_dir: Path | None = None
+    loop_seconds: float = 10.0
 
     @classmethod
     def quick(cls, **kw: Any) -> BenchSettings:
         """A run that finishes in well under a minute: 2 recordings, 150 frames each, 24 floor frames."""
-        base = cls(files=2, max_frames=150, floor_frames=24)
+        base = cls(files=2, max_frames=150, floor_frames=24, loop_seconds=2.0)
         return replace(base, **kw)
 
 
@@ -565,6 +566,36 @@ def goals(r: dict[str, Any]) -> dict[str, dict[str, Any]]:
     return {k: {"value": v, "goal": g, "met": bool(m)} for k, (v, g, m) in out.items()}
 
 
+def bench_loop(robot: RobotModel, seq: SkeletonSequence, seconds: float) -> dict[str, Any]:
+    """The live 50 Hz loop for ``seconds`` on the real clock: the runtime with the robot's pipeline, skeletons
+    replayed from ``seq`` (looped, at its own rate) by a source thread, commands into a null sink. Tick jitter
+    (ms from each absolute deadline), missed ticks and the per-tick compute time."""
+    from kinemimic.pipeline import Pipeline
+    from kinemimic.runtime import MonotonicClock, NullSink, OperatorSettings, Runtime, RuntimeSettings
+    from kinemimic.sources.live import FileSource
+
+    clock = MonotonicClock()
+    rt = Runtime(
+        Pipeline(robot),
+        FileSource(seq, loop=True, clock=clock),
+        [NullSink(clock)],
+        clock,
+        RuntimeSettings(operator=OperatorSettings(policy="first")),
+    )
+    rt.run(duration_s=seconds)
+    st = rt.stats()
+    return {
+        "seconds": seconds,
+        "ticks": st["ticks"],
+        "missed_ticks": st["missed_ticks"],
+        "jitter_ms_p50": st["jitter_ms"]["p50"],
+        "jitter_ms_p99": st["jitter_ms"]["p99"],
+        "compute_ms_p50": st["compute_ms"]["p50"],
+        "compute_ms_p99": st["compute_ms"]["p99"],
+        "load_average": list(os.getloadavg()) if hasattr(os, "getloadavg") else None,
+    }
+
+
 def run(settings: BenchSettings | None = None, log: Callable[[str], None] | None = None) -> dict[str, Any]:
     """One benchmark run over every robot of ``settings``: a JSON-ready dict."""
     import platform
@@ -598,6 +629,11 @@ def run(settings: BenchSettings | None = None, log: Callable[[str], None] | None
         r = bench_robot(robot, seqs, s.floor_frames, log)
         r["goals"] = goals(r)
         result["robots"][robot.name] = r
+        if s.loop_seconds > 0 and "loop" not in result:
+            result["loop"] = {"robot": robot.name, **bench_loop(robot, seqs[0][1], s.loop_seconds)}
+            if log:
+                j = result["loop"]
+                log(f"{robot.name}: live loop {j['ticks']} ticks, jitter p99 {j['jitter_ms_p99']} ms")
     return result
 
 

@@ -164,7 +164,7 @@ class Pipeline:
         idx = np.maximum.accumulate(idx)
         idx[idx < 0] = int(np.argmax(tracked))
         P = np.ascontiguousarray(P[idx])
-        t = np.ascontiguousarray(seq.t, dtype=np.float64)
+        t = np.array(seq.t, dtype=np.float64)  # a writable copy: the kernels are compiled for those
         self.reset(seq.fps)
         c0 = time.perf_counter()
         q, bal, q_unbal, limited, ms = self._process(P, t, imu_rp)
@@ -195,7 +195,7 @@ class Pipeline:
 
     def step(self, skeleton: Skeleton, imu_rp: tuple[float, float] | None = None) -> JointCommand:
         """One fresh skeleton → one command (state carried to the next call)."""
-        P = np.asarray(skeleton.positions, dtype=np.float64).reshape(1, 20, 3)
+        P = np.array(skeleton.positions, dtype=np.float64).reshape(1, 20, 3)  # writable, as compiled for
         t = np.array([skeleton.t], dtype=np.float64)
         imu = None if imu_rp is None else np.asarray(imu_rp, dtype=np.float64).reshape(1, 2)
         q, bal, _, limited, _ = self._process(P, t, imu)

@@ -33,6 +33,12 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         help="frames of the structural floor's subsample (default 400; 24 with --quick)",
     )
     p.add_argument("--data", metavar="DIR", help="folder of MSRC-12 .csv recordings (default: the shared data)")
+    p.add_argument(
+        "--loop-seconds",
+        type=float,
+        metavar="S",
+        help="how long the live 50 Hz loop runs for its jitter (default 10; 2 with --quick; 0 skips it)",
+    )
     p.add_argument("--quick", action="store_true", help="2 recordings, 150 frames each: well under a minute")
     p.add_argument("--json", action="store_true", help="print the result as one JSON object on stdout")
     p.set_defaults(func=run)
@@ -61,6 +67,10 @@ def run(args: argparse.Namespace) -> int:
         changes["floor_frames"] = args.floor_frames
     if args.data:
         changes["data_dir"] = Path(args.data)
+    if args.loop_seconds is not None:
+        if args.loop_seconds < 0:
+            raise ConfigError(f"--loop-seconds {args.loop_seconds}: must be 0 or more")
+        changes["loop_seconds"] = args.loop_seconds
     from dataclasses import replace
 
     s = replace(s, **changes)  # type: ignore[arg-type]
