@@ -71,6 +71,8 @@ class Pipeline:
         self.settings = settings or PipelineSettings()
         self.retargeter = Retargeter(robot, self.settings.retarget)
         self.balancer = Balancer(robot, self.retargeter, self.settings.balance)
+        # the model joints whose anchors the balance stage needs (hip and ankle pitch, both sides)
+        self._want = np.asarray(robot.joint_ids, np.int64)[np.asarray(self.balancer._anchor_joints, np.int64)]
         cal = np.zeros(robot.n)
         for name, off in self.settings.calibration_rad.items():
             if name not in robot.joint_names:
@@ -132,6 +134,9 @@ class Pipeline:
         q = np.empty((T, n))
         limited = np.empty((T, n), np.bool_)
         heights = np.empty((T, 2))
+        want = self._want
+        com = np.empty((T, 3))
+        anc = np.empty((T, len(want), 3))
         g, a, v, f = self._gate, self._avg, self._vel, self.settings.filters
         g.rejected += pipeline_kernel.front_frames(
             P, t, self._mode == "mirror",
@@ -140,7 +145,8 @@ class Pipeline:
             a.window > 1, a.buf, a.pos, a.windows,
             self.robot.lower_rad, self.robot.upper_rad, f.velocity_limit, v.v_max, v.state_q, v.state_t,
             self._up_state, self.up_tau_s,
-            Pg, mask, raw, q, limited, heights,
+            self.robot.fk_params, want,
+            Pg, mask, raw, q, limited, heights, com, anc,
         )  # fmt: skip
         c1 = time.perf_counter()
         bal = self.balancer.run(q, t, heights, imu_rp, self._bstate)

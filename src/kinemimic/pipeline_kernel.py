@@ -13,6 +13,7 @@ from numba import njit
 
 from kinemimic.filters import average_frame, gate_frame, velocity_frame
 from kinemimic.retarget.kernel import retarget_frame
+from kinemimic.robot.fk_kernel import fk_frame, fk_scratch
 from kinemimic.skeleton import MIRROR_INDEX, Joint
 
 _MIRROR = tuple(int(j) for j in MIRROR_INDEX)
@@ -52,12 +53,18 @@ def front_frames(
     avg_on, avg_buf, avg_pos, windows,
     lower, upper, vel_on, v_max, vel_q, vel_t,
     up_st, up_tau,
-    out_pg, out_mask, out_raw, out_q, out_limited, out_heights,
+    fk, want,
+    out_pg, out_mask, out_raw, out_q, out_limited, out_heights, out_com, out_anc,
 ):  # fmt: skip
     """Every stage before balance for each frame of P (T, 20, 3) at times t (T,): gated positions ``out_pg``,
     rejected joints ``out_mask`` (T, 20), retargeted angles ``out_raw`` (T, n), filtered and limited angles
     ``out_q`` (T, n), where a limit bit ``out_limited`` (T, n), the operator's ankle heights (left, right) along
-    the estimated up ``out_heights`` (T, 2). Returns the number of rejected joints."""
+    the estimated up ``out_heights`` (T, 2), and at ``out_q`` the robot's COM ``out_com`` (T, 3) and the anchors
+    of joints ``want`` ``out_anc`` (T, k, 3) (``fk``: ``RobotModel.fk_params``). Returns the number of rejected
+    joints."""
+    parent, b_pos, b_R, b_ipos, mass, jnt0, jntn, hinge, jpos, jaxis, qadr, qpos0, qidx = fk
+    qpos = qpos0.copy()
+    xpos, xmat, anchor = fk_scratch(parent.shape[0], hinge.shape[0])
     n = out_q.shape[1]
     pm = np.empty((20, 3))
     ph = np.empty((20, 3))
@@ -91,6 +98,10 @@ def front_frames(
             q[j] = x
         if vel_on:
             velocity_frame(q, t[i], vel_q, vel_t, v_max, q, vel_lim)
+        for j in range(n):
+            qpos[qidx[j]] = q[j]
+        fk_frame(qpos, parent, b_pos, b_R, b_ipos, mass, jnt0, jntn, hinge, jpos, jaxis, qadr, want, xpos, xmat,
+                 anchor, out_com[i], out_anc[i])  # fmt: skip
         ux, uy, uz = up_frame(pm, t[i], up_tau, up_st)
         out_heights[i, 0] = pm[_AL, 0] * ux + pm[_AL, 1] * uy + pm[_AL, 2] * uz
         out_heights[i, 1] = pm[_AR, 0] * ux + pm[_AR, 1] * uy + pm[_AR, 2] * uz

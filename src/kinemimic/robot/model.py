@@ -481,6 +481,17 @@ class RobotModel:
         return com, anchors
 
     @cached_property
+    def fk_params(self) -> tuple[Any, ...]:
+        """The compiled forward kinematics' model arrays, in :func:`fk_kernel.fk_frame`'s order (parent … qadr),
+        then the standing ``qpos`` and where the command joints sit in it."""
+        f = self._fk
+        return (
+            f["parent"], f["pos"], f["R"], f["ipos"], f["mass"], f["jnt0"], f["jntn"], f["hinge"], f["jpos"],
+            f["jaxis"], f["qadr"], np.asarray(self.qpos(self.standing_q), np.float64),
+            np.asarray(self.qpos_index, np.int64),
+        )  # fmt: skip
+
+    @cached_property
     def _fk(self) -> dict[str, NDArray[Any]]:
         m = self.model
         return {
