@@ -120,7 +120,7 @@ def test_the_check_can_fail_balance_off_falls_balance_on_stands(shared: Path) ->
     """The same recordings, with and without the balance stage: without it the robot falls on some."""
     from kinemimic.sources import load
 
-    files = [shared / "data" / "msrc12" / f for f in ("P1_2_6A_p08.csv", "P2_2_4A_p05.csv", "P3_1_3_p10.csv")]
+    files = [shared / "data" / "msrc12" / f for f in ("P1_2_6A_p08.csv", "P2_1_8_p03.csv", "P2_2_4_p09.csv")]
     off = on = 0
     for f in files:
         seq = load(f)

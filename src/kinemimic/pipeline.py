@@ -83,6 +83,8 @@ class Pipeline:
         #: time constant (s) of the up estimate: a slow average of the operator's spine direction, so a
         #: tilted sensor does not read as a lifted foot while a bow of a few seconds hardly moves it
         self.up_tau_s = 8.0
+        #: sequences at least this long run the stateless stages on every core (``front_frames_parallel``)
+        self.parallel_from = 256
         self.reset()
         # load every compiled stage now (a fraction of a second from the cache) rather than on the first frame
         self._process(_T_POSE[None], np.zeros(1))
@@ -138,7 +140,8 @@ class Pipeline:
         com = np.empty((T, 3))
         anc = np.empty((T, len(want), 3))
         g, a, v, f = self._gate, self._avg, self._vel, self.settings.filters
-        g.rejected += pipeline_kernel.front_frames(
+        front = pipeline_kernel.front_frames_parallel if T >= self.parallel_from else pipeline_kernel.front_frames
+        g.rejected += front(
             P, t, self._mode == "mirror",
             g._last, g._t, g._count, g.max_speed, g.margin, g.persist,
             self.retargeter.params, self._branch,

@@ -9,10 +9,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from kinemimic.filters import average_frame, gate_frame, velocity_frame
-from kinemimic.retarget.kernel import retarget_frame
+from kinemimic.retarget.kernel import retarget_parts, select_branches
 from kinemimic.robot.fk_kernel import fk_frame, fk_scratch
 from kinemimic.skeleton import MIRROR_INDEX, Joint
 
@@ -46,6 +46,32 @@ def up_frame(p, t, tau, st):
 
 
 @njit(cache=True)
+def _mirrored(pg, mirror, pm):
+    """pm (20, 3) = the operator's mirror image of pg (labels swapped, camera x reflected), or pg itself."""
+    for j in range(20):
+        k = _MIRROR[j] if mirror else j
+        pm[j, 0] = -pg[k, 0] if mirror else pg[k, 0]
+        pm[j, 1] = pg[k, 1]
+        pm[j, 2] = pg[k, 2]
+
+
+@njit(cache=True)
+def _filter_frame(raw, t, avg_on, avg_buf, avg_pos, windows, lower, upper, vel_on, v_max, vel_q, vel_t, avg,
+                  vel_lim, q, lim):  # fmt: skip
+    """Moving average, joint limits (eq. 1), velocity limit: raw (n,) → q (n,), where a limit bit lim (n,)."""
+    if avg_on:
+        average_frame(raw, avg_buf, avg_pos, windows, avg)
+    else:
+        avg[:] = raw
+    for j in range(q.shape[0]):
+        x = min(max(avg[j], lower[j]), upper[j])
+        lim[j] = x != avg[j]
+        q[j] = x
+    if vel_on:
+        velocity_frame(q, t, vel_q, vel_t, v_max, q, vel_lim)
+
+
+@njit(cache=True)
 def front_frames(
     P, t, mirror,
     gate_last, gate_t, gate_count, max_speed, margin, persist,
@@ -71,33 +97,19 @@ def front_frames(
     avg = np.empty(n)
     vel_lim = np.empty(n, np.bool_)
     branch_row = np.empty(2, np.int8)
+    cand = np.empty((2, 6))
     rejected = 0
     for i in range(P.shape[0]):
         pg = out_pg[i]
         rejected += gate_frame(P[i], t[i], gate_last, gate_t, gate_count, max_speed, margin, persist, pg,
                                out_mask[i])  # fmt: skip
-        if mirror:
-            for j in range(20):
-                k = _MIRROR[j]
-                pm[j, 0] = -pg[k, 0]
-                pm[j, 1] = pg[k, 1]
-                pm[j, 2] = pg[k, 2]
-        else:
-            pm[:] = pg
+        _mirrored(pg, mirror, pm)
         raw = out_raw[i]
-        retarget_frame(pm, pg[3], ph, rp, mirror, branch_state, raw, branch_row)
+        retarget_parts(pm, pg[3], ph, rp, mirror, raw, cand)
+        select_branches(cand, rp, branch_state, raw, branch_row)
         q = out_q[i]
-        lim = out_limited[i]
-        if avg_on:
-            average_frame(raw, avg_buf, avg_pos, windows, avg)
-        else:
-            avg[:] = raw
-        for j in range(n):
-            x = min(max(avg[j], lower[j]), upper[j])
-            lim[j] = x != avg[j]
-            q[j] = x
-        if vel_on:
-            velocity_frame(q, t[i], vel_q, vel_t, v_max, q, vel_lim)
+        _filter_frame(raw, t[i], avg_on, avg_buf, avg_pos, windows, lower, upper, vel_on, v_max, vel_q, vel_t, avg,
+                      vel_lim, q, out_limited[i])  # fmt: skip
         for j in range(n):
             qpos[qidx[j]] = q[j]
         fk_frame(qpos, parent, b_pos, b_R, b_ipos, mass, jnt0, jntn, hinge, jpos, jaxis, qadr, want, xpos, xmat,
@@ -105,4 +117,57 @@ def front_frames(
         ux, uy, uz = up_frame(pm, t[i], up_tau, up_st)
         out_heights[i, 0] = pm[_AL, 0] * ux + pm[_AL, 1] * uy + pm[_AL, 2] * uz
         out_heights[i, 1] = pm[_AR, 0] * ux + pm[_AR, 1] * uy + pm[_AR, 2] * uz
+    return rejected
+
+
+@njit(cache=True, parallel=True)
+def front_frames_parallel(
+    P, t, mirror,
+    gate_last, gate_t, gate_count, max_speed, margin, persist,
+    rp, branch_state,
+    avg_on, avg_buf, avg_pos, windows,
+    lower, upper, vel_on, v_max, vel_q, vel_t,
+    up_st, up_tau,
+    fk, want,
+    out_pg, out_mask, out_raw, out_q, out_limited, out_heights, out_com, out_anc,
+):  # fmt: skip
+    """:func:`front_frames` for a whole recording on every core: the same per-frame functions, the stateless
+    ones (mirror, the retargeting but for the arms' branch choice, the forward kinematics) spread over the
+    frames, the stateful ones (gate, branch choice, filters, up) in order. Same arguments, same results."""
+    T = P.shape[0]
+    n = out_q.shape[1]
+    rejected = 0
+    for i in range(T):
+        rejected += gate_frame(P[i], t[i], gate_last, gate_t, gate_count, max_speed, margin, persist, out_pg[i],
+                               out_mask[i])  # fmt: skip
+    pm_all = np.empty((T, 20, 3))
+    cand = np.empty((T, 2, 6))
+    chunk = 64
+    n_chunks = (T + chunk - 1) // chunk
+    for c in prange(n_chunks):
+        ph = np.empty((20, 3))
+        for i in range(c * chunk, min((c + 1) * chunk, T)):
+            _mirrored(out_pg[i], mirror, pm_all[i])
+            retarget_parts(pm_all[i], out_pg[i, 3], ph, rp, mirror, out_raw[i], cand[i])
+    avg = np.empty(n)
+    vel_lim = np.empty(n, np.bool_)
+    branch_row = np.empty(2, np.int8)
+    for i in range(T):
+        raw = out_raw[i]
+        select_branches(cand[i], rp, branch_state, raw, branch_row)
+        _filter_frame(raw, t[i], avg_on, avg_buf, avg_pos, windows, lower, upper, vel_on, v_max, vel_q, vel_t, avg,
+                      vel_lim, out_q[i], out_limited[i])  # fmt: skip
+        pm = pm_all[i]
+        ux, uy, uz = up_frame(pm, t[i], up_tau, up_st)
+        out_heights[i, 0] = pm[_AL, 0] * ux + pm[_AL, 1] * uy + pm[_AL, 2] * uz
+        out_heights[i, 1] = pm[_AR, 0] * ux + pm[_AR, 1] * uy + pm[_AR, 2] * uz
+    parent, b_pos, b_R, b_ipos, mass, jnt0, jntn, hinge, jpos, jaxis, qadr, qpos0, qidx = fk
+    for c in prange(n_chunks):
+        qpos = qpos0.copy()
+        xpos, xmat, anchor = fk_scratch(parent.shape[0], hinge.shape[0])
+        for i in range(c * chunk, min((c + 1) * chunk, T)):
+            for j in range(n):
+                qpos[qidx[j]] = out_q[i, j]
+            fk_frame(qpos, parent, b_pos, b_R, b_ipos, mass, jnt0, jntn, hinge, jpos, jaxis, qadr, want, xpos,
+                     xmat, anchor, out_com[i], out_anc[i])  # fmt: skip
     return rejected

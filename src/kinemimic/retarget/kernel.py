@@ -1,7 +1,8 @@
 """The closed-form retargeting compiled with numba: one frame's chain sections as scalar code
-(:func:`retarget_frame`), looped over the frames of a sequence (batch) or run on one frame (streaming). Same
-mathematics as :mod:`solver`'s documentation describes; :class:`~kinemimic.retarget.solver.Retargeter` packs
-the robot's rest geometry into a tuple of arrays (:data:`PARAMS`) and calls :func:`solve_frames`.
+(:func:`retarget_frame`: its stateless part, then each arm's branch), looped over the frames of a sequence
+(batch) or run on one frame (streaming). Same mathematics as :mod:`solver`'s documentation describes;
+:class:`~kinemimic.retarget.solver.Retargeter` packs the robot's rest geometry into a tuple of arrays
+(:data:`PARAMS`) and calls :func:`solve_frames`.
 
 Vectors are tuples (:mod:`kinemimic.vec`), so a frame allocates nothing. The array-returning helpers
 (``_dot`` … ``rotate``, ``leg_solve``, ``ankles_for_up`` with an ``out`` array) serve callers that work on arrays.
@@ -311,13 +312,14 @@ PARAMS = (
 
 
 @njit(cache=True)
-def retarget_frame(p, head_cam, ph, rp, look_at, branch_state, q_row, branch_row):
-    """Joint angles ``q_row`` (n,) for one frame of joint positions p (20, 3) (already mirrored in face-to-face
-    mode); ``head_cam`` the operator's head in the camera frame (for the gaze), ``ph`` (20, 3) scratch, ``rp``
-    the rest geometry (:data:`PARAMS`), ``branch_state`` (2,) each arm's branch, carried over (-1: none yet)."""
+def retarget_parts(p, head_cam, ph, rp, look_at, q_row, cand_row):
+    """The stateless part of a frame: joint angles ``q_row`` (n,) but for the arms, whose two solution
+    branches go to ``cand_row`` (2, 6), for joint positions p (20, 3) (already mirrored in face-to-face mode);
+    ``head_cam`` the operator's head in the camera frame (for the gaze), ``ph`` (20, 3) scratch, ``rp`` the
+    rest geometry (:data:`PARAMS`)."""
     (standing, arm_idx, arm_w, arm_u0, arm_f0, arm_lo, arm_hi, leg_idx, leg_w, leg_lo, leg_hi, leg_t0, leg_s0,
      leg_n0, leg_L, trunk_idx, trunk_w, neck_idx, neck_w, neck_lo, neck_hi, eyes_cam, R_cam_robot, max_lean,
-     leg_bias, hysteresis) = rp  # fmt: skip
+     leg_bias, _) = rp  # fmt: skip
     for j in range(standing.shape[0]):
         q_row[j] = standing[j]
     # hip frame
@@ -343,38 +345,14 @@ def retarget_frame(p, head_cam, ph, rp, look_at, branch_state, q_row, branch_row
     if trunk_idx >= 0:
         rho = sp1(trunk_w, (0.0, 1.0, 0.0), sl)
         q_row[trunk_idx] = rho
-    # arms
+    # arms: both branches (the choice between them carries state: select_branches)
     for side in range(2):
         sh, el, wr = (SL, EL, WL) if side == 0 else (SR, ER, WR)
         u = vrot(trunk_w, -rho, unit(sub(ph[el], ph[sh])))
         f = vrot(trunk_w, -rho, unit(sub(ph[wr], ph[el])))
-        lo = arm_lo[side]
-        hi = arm_hi[side]
-        c = arm_candidates(arm_w[side], arm_u0[side], arm_f0[side], lo, hi, u, f)
-        viol0 = 0.0
-        viol1 = 0.0
-        dist0 = 0.0
-        dist1 = 0.0
-        for j in range(3):
-            s_j = standing[arm_idx[side, j]]
-            viol0 += _viol(c[j], lo[j], hi[j])
-            viol1 += _viol(c[3 + j], lo[j], hi[j])
-            dist0 += (c[j] - s_j) * (c[j] - s_j)
-            dist1 += (c[3 + j] - s_j) * (c[3 + j] - s_j)
-        score0 = viol0 * 100.0 + math.sqrt(dist0)
-        score1 = viol1 * 100.0 + math.sqrt(dist1)
-        cur = branch_state[side]
-        if cur < 0:
-            cur = 1 if score1 < score0 else 0
-        else:
-            vc = viol1 if cur == 1 else viol0
-            vo = viol0 if cur == 1 else viol1
-            if vc > hysteresis and vo < vc - hysteresis:
-                cur = 1 - cur
-        branch_state[side] = cur
-        branch_row[side] = cur
-        for j in range(3):
-            q_row[arm_idx[side, j]] = c[3 * cur + j]
+        c = arm_candidates(arm_w[side], arm_u0[side], arm_f0[side], arm_lo[side], arm_hi[side], u, f)
+        for j in range(6):
+            cand_row[side, j] = c[j]
     # legs
     for side in range(2):
         hj, kj, aj = (HL, KL, AL) if side == 0 else (HR, KR, AR)
@@ -412,11 +390,57 @@ def retarget_frame(p, head_cam, ph, rp, look_at, branch_state, q_row, branch_row
 
 
 @njit(cache=True)
+def select_branches(cand_row, rp, branch_state, q_row, branch_row):
+    """Each arm's branch from its two candidates ``cand_row`` (2, 6) into ``q_row``: the one nearer the
+    standing pose at first, then the current one until it passes a limit by more than the hysteresis and
+    the other is better by as much; ``branch_state`` (2,) carries it over (-1: none yet)."""
+    standing, arm_idx, arm_lo, arm_hi, hysteresis = rp[0], rp[1], rp[5], rp[6], rp[25]
+    for side in range(2):
+        lo = arm_lo[side]
+        hi = arm_hi[side]
+        viol0 = 0.0
+        viol1 = 0.0
+        dist0 = 0.0
+        dist1 = 0.0
+        for j in range(3):
+            s_j = standing[arm_idx[side, j]]
+            c0 = cand_row[side, j]
+            c1 = cand_row[side, 3 + j]
+            viol0 += _viol(c0, lo[j], hi[j])
+            viol1 += _viol(c1, lo[j], hi[j])
+            dist0 += (c0 - s_j) * (c0 - s_j)
+            dist1 += (c1 - s_j) * (c1 - s_j)
+        score0 = viol0 * 100.0 + math.sqrt(dist0)
+        score1 = viol1 * 100.0 + math.sqrt(dist1)
+        cur = branch_state[side]
+        if cur < 0:
+            cur = 1 if score1 < score0 else 0
+        else:
+            vc = viol1 if cur == 1 else viol0
+            vo = viol0 if cur == 1 else viol1
+            if vc > hysteresis and vo < vc - hysteresis:
+                cur = 1 - cur
+        branch_state[side] = cur
+        branch_row[side] = cur
+        for j in range(3):
+            q_row[arm_idx[side, j]] = cand_row[side, 3 * cur + j]
+
+
+@njit(cache=True)
+def retarget_frame(p, head_cam, ph, cand_row, rp, look_at, branch_state, q_row, branch_row):
+    """Joint angles ``q_row`` (n,) for one frame: :func:`retarget_parts` then :func:`select_branches`
+    (``cand_row`` (2, 6) scratch)."""
+    retarget_parts(p, head_cam, ph, rp, look_at, q_row, cand_row)
+    select_branches(cand_row, rp, branch_state, q_row, branch_row)
+
+
+@njit(cache=True)
 def solve_frames(P, head_cam, rp, look_at, branch_state, q_out, branch_out):
     """:func:`retarget_frame` for each frame of P (T, 20, 3) into q_out (T, n), branch_out (T, 2)."""
     ph = np.empty((20, 3))
+    cand = np.empty((2, 6))
     for t in range(P.shape[0]):
-        retarget_frame(P[t], head_cam[t], ph, rp, look_at, branch_state, q_out[t], branch_out[t])
+        retarget_frame(P[t], head_cam[t], ph, cand, rp, look_at, branch_state, q_out[t], branch_out[t])
 
 
 @njit(cache=True)
