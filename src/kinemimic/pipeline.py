@@ -109,12 +109,24 @@ class Pipeline:
             legs[self.retargeter.legs[s].idx] = True
         return legs
 
+    def _front_cfg(self) -> tuple[Any, ...]:
+        """The front kernel's settings (``pipeline_kernel.CFG`` order), made once per reset."""
+        if self._cfg is None:
+            f, r, a = self.settings.filters, self.robot, self._avg
+            self._cfg = (
+                float(f.max_joint_speed_m_s), float(f.outlier_margin_m), int(f.persist), self.retargeter.params,
+                a.window > 1, a.windows, r.lower_rad, r.upper_rad, bool(f.velocity_limit), self._vel.v_max,
+                float(self.up_tau_s), r.fk_params, self._want,
+            )  # fmt: skip
+        return self._cfg
+
     def reset(self, rate_hz: float | None = None) -> None:
         """Forget every stage's state; ``rate_hz`` the rate of the frames to come (default: the stream's)."""
         f = self.settings.filters
         self._gate = OutlierGate(f.max_joint_speed_m_s, f.outlier_margin_m, f.persist)
         self._avg = MovingAverage(window_samples(f, rate_hz or self.stream_rate_hz, self._leg_mask()))
         self._avg.ensure(self.robot.n)
+        self._cfg: tuple[Any, ...] | None = None
         self._vel = VelocityLimit(self.robot.max_velocity_rad_s)
         self._branch = np.full(2, -1, np.int64)
         self._up_state = np.zeros(pipeline_kernel.UP_STATE_SIZE)
@@ -139,18 +151,11 @@ class Pipeline:
         want = self._want
         com = np.empty((T, 3))
         anc = np.empty((T, len(want), 3))
-        g, a, v, f = self._gate, self._avg, self._vel, self.settings.filters
         front = pipeline_kernel.front_frames_parallel if T >= self.parallel_from else pipeline_kernel.front_frames
-        g.rejected += front(
-            P, t, self._mode == "mirror",
-            g._last, g._t, g._count, g.max_speed, g.margin, g.persist,
-            self.retargeter.params, self._branch,
-            a.window > 1, a.buf, a.pos, a.windows,
-            self.robot.lower_rad, self.robot.upper_rad, f.velocity_limit, v.v_max, v.state_q, v.state_t,
-            self._up_state, self.up_tau_s,
-            self.robot.fk_params, want,
-            Pg, mask, raw, q, limited, heights, com, anc,
-        )  # fmt: skip
+        g, a, v = self._gate, self._avg, self._vel
+        state = (g._last, g._t, g._count, self._branch, a.buf, a.pos, v.state_q, v.state_t, self._up_state)
+        out = (Pg, mask, raw, q, limited, heights, com, anc)
+        g.rejected += front(P, t, self._mode == "mirror", self._front_cfg(), state, out)
         c1 = time.perf_counter()
         bal = self.balancer.run(q, t, heights, imu_rp, self._bstate)
         qb = np.clip(bal.q, self.robot.lower_rad, self.robot.upper_rad)

@@ -45,6 +45,21 @@ def up_frame(p, t, tau, st):
     return st[0] / m, st[1] / m, st[2] / m
 
 
+#: the order of :func:`front_frames`' settings, state and output tuples
+CFG = ("max_speed", "margin", "persist", "rp", "avg_on", "windows", "lower", "upper", "vel_on", "v_max", "up_tau",
+       "fk", "want")  # fmt: skip
+STATE = ("gate_last", "gate_t", "gate_count", "branch", "avg_buf", "avg_pos", "vel_q", "vel_t", "up")
+OUT = ("pg", "mask", "raw", "q", "limited", "heights", "com", "anc")
+
+
+@njit(cache=True)
+def _heights(pm, t, tau, up_st, out):
+    """The operator's ankle heights (left, right) along the estimated up into out (2,)."""
+    ux, uy, uz = up_frame(pm, t, tau, up_st)
+    out[0] = pm[_AL, 0] * ux + pm[_AL, 1] * uy + pm[_AL, 2] * uz
+    out[1] = pm[_AR, 0] * ux + pm[_AR, 1] * uy + pm[_AR, 2] * uz
+
+
 @njit(cache=True)
 def _mirrored(pg, mirror, pm):
     """pm (20, 3) = the operator's mirror image of pg (labels swapped, camera x reflected), or pg itself."""
@@ -72,22 +87,17 @@ def _filter_frame(raw, t, avg_on, avg_buf, avg_pos, windows, lower, upper, vel_o
 
 
 @njit(cache=True)
-def front_frames(
-    P, t, mirror,
-    gate_last, gate_t, gate_count, max_speed, margin, persist,
-    rp, branch_state,
-    avg_on, avg_buf, avg_pos, windows,
-    lower, upper, vel_on, v_max, vel_q, vel_t,
-    up_st, up_tau,
-    fk, want,
-    out_pg, out_mask, out_raw, out_q, out_limited, out_heights, out_com, out_anc,
-):  # fmt: skip
+def front_frames(P, t, mirror, cfg, state, out):
     """Every stage before balance for each frame of P (T, 20, 3) at times t (T,): gated positions ``out_pg``,
     rejected joints ``out_mask`` (T, 20), retargeted angles ``out_raw`` (T, n), filtered and limited angles
     ``out_q`` (T, n), where a limit bit ``out_limited`` (T, n), the operator's ankle heights (left, right) along
     the estimated up ``out_heights`` (T, 2), and at ``out_q`` the robot's COM ``out_com`` (T, 3) and the anchors
     of joints ``want`` ``out_anc`` (T, k, 3) (``fk``: ``RobotModel.fk_params``). Returns the number of rejected
-    joints."""
+    joints. ``cfg``, ``state`` and ``out`` are tuples in :data:`CFG`, :data:`STATE` and :data:`OUT` order.
+    """
+    max_speed, margin, persist, rp, avg_on, windows, lower, upper, vel_on, v_max, up_tau, fk, want = cfg
+    gate_last, gate_t, gate_count, branch_state, avg_buf, avg_pos, vel_q, vel_t, up_st = state
+    out_pg, out_mask, out_raw, out_q, out_limited, out_heights, out_com, out_anc = out
     parent, b_pos, b_R, b_ipos, mass, jnt0, jntn, hinge, jpos, jaxis, qadr, qpos0, qidx = fk
     qpos = qpos0.copy()
     xpos, xmat, anchor = fk_scratch(parent.shape[0], hinge.shape[0])
@@ -114,26 +124,18 @@ def front_frames(
             qpos[qidx[j]] = q[j]
         fk_frame(qpos, parent, b_pos, b_R, b_ipos, mass, jnt0, jntn, hinge, jpos, jaxis, qadr, want, xpos, xmat,
                  anchor, out_com[i], out_anc[i])  # fmt: skip
-        ux, uy, uz = up_frame(pm, t[i], up_tau, up_st)
-        out_heights[i, 0] = pm[_AL, 0] * ux + pm[_AL, 1] * uy + pm[_AL, 2] * uz
-        out_heights[i, 1] = pm[_AR, 0] * ux + pm[_AR, 1] * uy + pm[_AR, 2] * uz
+        _heights(pm, t[i], up_tau, up_st, out_heights[i])
     return rejected
 
 
 @njit(cache=True, parallel=True)
-def front_frames_parallel(
-    P, t, mirror,
-    gate_last, gate_t, gate_count, max_speed, margin, persist,
-    rp, branch_state,
-    avg_on, avg_buf, avg_pos, windows,
-    lower, upper, vel_on, v_max, vel_q, vel_t,
-    up_st, up_tau,
-    fk, want,
-    out_pg, out_mask, out_raw, out_q, out_limited, out_heights, out_com, out_anc,
-):  # fmt: skip
+def front_frames_parallel(P, t, mirror, cfg, state, out):
     """:func:`front_frames` for a whole recording on every core: the same per-frame functions, the stateless
     ones (mirror, the retargeting but for the arms' branch choice, the forward kinematics) spread over the
     frames, the stateful ones (gate, branch choice, filters, up) in order. Same arguments, same results."""
+    max_speed, margin, persist, rp, avg_on, windows, lower, upper, vel_on, v_max, up_tau, fk, want = cfg
+    gate_last, gate_t, gate_count, branch_state, avg_buf, avg_pos, vel_q, vel_t, up_st = state
+    out_pg, out_mask, out_raw, out_q, out_limited, out_heights, out_com, out_anc = out
     T = P.shape[0]
     n = out_q.shape[1]
     rejected = 0
@@ -157,10 +159,7 @@ def front_frames_parallel(
         select_branches(cand[i], rp, branch_state, raw, branch_row)
         _filter_frame(raw, t[i], avg_on, avg_buf, avg_pos, windows, lower, upper, vel_on, v_max, vel_q, vel_t, avg,
                       vel_lim, out_q[i], out_limited[i])  # fmt: skip
-        pm = pm_all[i]
-        ux, uy, uz = up_frame(pm, t[i], up_tau, up_st)
-        out_heights[i, 0] = pm[_AL, 0] * ux + pm[_AL, 1] * uy + pm[_AL, 2] * uz
-        out_heights[i, 1] = pm[_AR, 0] * ux + pm[_AR, 1] * uy + pm[_AR, 2] * uz
+        _heights(pm_all[i], t[i], up_tau, up_st, out_heights[i])
     parent, b_pos, b_R, b_ipos, mass, jnt0, jntn, hinge, jpos, jaxis, qadr, qpos0, qidx = fk
     for c in prange(n_chunks):
         qpos = qpos0.copy()
