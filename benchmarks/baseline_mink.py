@@ -15,7 +15,6 @@ import argparse
 import itertools
 import json
 import sys
-from pathlib import Path
 
 import numpy as np
 
@@ -72,7 +71,9 @@ def main(argv: list[str] | None = None) -> int:
             print("  ", json.dumps(r))
         out[robot.name] = rows
     if args.json:
-        Path(args.json).write_text(json.dumps(out, indent=1) + "\n")
+        from kinemimic.atomic import write_json
+
+        write_json(args.json, out)
     return 0
 
 

@@ -200,11 +200,11 @@ def main(argv: list[str] | None = None) -> int:
     if not args.seconds > 0:
         ap.error("--seconds must be > 0")
     out = measure(args.seconds, args.source or _default_source(), args.protocol, args.skeleton, args.rt_priority)
-    text = json.dumps(out, indent=2)
-    print(text)
+    from kinemimic.atomic import write_json
+
+    print(json.dumps(out, indent=2))
     if args.json:
-        with open(args.json, "w", encoding="utf-8") as f:
-            f.write(text + "\n")
+        write_json(args.json, out)
     return 0
 
 

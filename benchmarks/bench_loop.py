@@ -134,11 +134,11 @@ def main(argv: list[str] | None = None) -> int:
         "goal": {"jitter_p99_ms_max": GOAL_JITTER_P99_MS, "missed_ticks": 0},
         "goal_met": bool(st["missed_ticks"] == 0 and (st["jitter_ms"]["p99"] or 0.0) <= GOAL_JITTER_P99_MS),
     }
-    text = json.dumps(out, indent=2)
-    print(text)
+    from kinemimic.atomic import write_json
+
+    print(json.dumps(out, indent=2))
     if args.json:
-        with open(args.json, "w", encoding="utf-8") as f:
-            f.write(text + "\n")
+        write_json(args.json, out)
     return 0
 
 

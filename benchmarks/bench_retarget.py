@@ -9,10 +9,8 @@ docs/benchmarks.md come from one command that keeps its output.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from dataclasses import replace
-from pathlib import Path
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -35,7 +33,9 @@ def main(argv: list[str] | None = None) -> int:
     result = run(s, log=lambda m: print(m, file=sys.stderr, flush=True))
     print(format_table(result))
     if args.json:
-        Path(args.json).write_text(json.dumps(result, indent=1, default=float) + "\n")
+        from kinemimic.atomic import write_json
+
+        write_json(args.json, result)
     return 0
 
 

@@ -5,7 +5,6 @@ from __future__ import annotations
 import argparse
 import contextlib
 import importlib
-import json
 import signal
 import sys
 import threading
@@ -176,13 +175,6 @@ def _close_quietly(obj: Any) -> None:
             obj.close()
 
 
-def write_json_atomic(path: str, obj: dict[str, Any]) -> None:
-    from kinemimic.atomic import atomic_path
-
-    with atomic_path(path) as tmp:
-        tmp.write_text(json.dumps(obj, indent=2, default=float) + "\n", encoding="utf-8")
-
-
 def sink_errors(sinks: Sequence[Any]) -> None:
     """Raise for a file sink that could not write its motion."""
     from kinemimic.sinks import FileSink
@@ -309,7 +301,9 @@ def run(args: argparse.Namespace) -> int:
         "sinks": reports,
     }
     if args.stats_json:
-        write_json_atomic(args.stats_json, {**summary, "runtime": stats})
+        from kinemimic.atomic import write_json
+
+        write_json(args.stats_json, {**summary, "runtime": stats})
     sink_errors(sinks)
     if args.json:
         emit_json(summary)
