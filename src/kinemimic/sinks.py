@@ -35,11 +35,11 @@ from collections import deque
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
-from urllib.parse import parse_qsl
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from kinemimic import specs
 from kinemimic.errors import ConfigError, KinemimicError
 from kinemimic.motion import JointCommand, Motion
 from kinemimic.robot.model import RobotModel
@@ -560,35 +560,16 @@ def _split(spec: str) -> tuple[str, str, dict[str, str]]:
         target, _, query = rest.partition("?")
     if kind not in SINK_KINDS:
         raise ConfigError(f"sink {spec!r}: unknown kind {kind!r}; expected {_USAGE}")
-    try:
-        pairs = parse_qsl(query, keep_blank_values=True, strict_parsing=bool(query))
-    except ValueError:
-        raise ConfigError(f"sink {spec!r}: options must be written ?key=value&key=value") from None
-    options = dict(pairs)
-    unknown = sorted(set(options) - set(_OPTIONS[kind]))
-    if unknown:
-        known = ", ".join(_OPTIONS[kind]) or "none"
-        raise ConfigError(f"sink {spec!r}: unknown option {unknown[0]!r} for {kind} (known: {known})")
+    options = specs.options("sink", spec, kind, query, _OPTIONS[kind])
     return kind, target.strip(), options
 
 
 def _int(spec: str, key: str, value: str, minimum: int) -> int:
-    try:
-        x = int(value)
-    except ValueError:
-        raise ConfigError(f"sink {spec!r}: option {key}={value!r} is not an integer") from None
-    if x < minimum:
-        raise ConfigError(f"sink {spec!r}: option {key}={value!r} must be >= {minimum}")
-    return x
+    return int(specs.number("sink", spec, key, value, int, minimum=minimum))
 
 
 def _flag(spec: str, key: str, value: str) -> bool:
-    v = value.strip().lower()
-    if v in ("1", "true", "yes", "on"):
-        return True
-    if v in ("0", "false", "no", "off"):
-        return False
-    raise ConfigError(f"sink {spec!r}: option {key}={value!r} must be 0 or 1")
+    return specs.flag("sink", spec, key, value)
 
 
 def parse_sink(

@@ -28,11 +28,11 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol, runtime_checkable
-from urllib.parse import parse_qsl
 
 import numpy as np
 from numpy.typing import NDArray
 
+from kinemimic import specs
 from kinemimic.errors import ConfigError
 from kinemimic.skeleton import NOT_TRACKED, Skeleton, SkeletonSequence
 
@@ -491,22 +491,11 @@ _OPTIONS = {
 
 
 def _bool(spec: str, key: str, value: str) -> bool:
-    v = value.strip().lower()
-    if v in ("1", "true", "yes", "on"):
-        return True
-    if v in ("0", "false", "no", "off"):
-        return False
-    raise ConfigError(f"source {spec!r}: option {key}={value!r} must be 0 or 1")
+    return specs.flag("source", spec, key, value)
 
 
 def _number(spec: str, key: str, value: str, kind: type = float, positive: bool = True) -> Any:
-    try:
-        x = kind(value)
-    except ValueError:
-        raise ConfigError(f"source {spec!r}: option {key}={value!r} is not a {kind.__name__}") from None
-    if positive and not (x > 0 and math.isfinite(x)):
-        raise ConfigError(f"source {spec!r}: option {key}={value!r} must be positive")
-    return x
+    return specs.number("source", spec, key, value, kind, positive=positive)
 
 
 def split_spec(spec: str) -> tuple[str, str, dict[str, str]]:
@@ -520,16 +509,7 @@ def split_spec(spec: str) -> tuple[str, str, dict[str, str]]:
             " (e.g. file:rec.csv, camera:0, video:clip.mp4, udp:127.0.0.1:5005)"
         )
     target, _, query = rest.partition("?")
-    try:
-        pairs = parse_qsl(query, keep_blank_values=True, strict_parsing=bool(query))
-    except ValueError:
-        raise ConfigError(f"source {spec!r}: options must be written ?key=value&key=value") from None
-    options = dict(pairs)
-    unknown = sorted(set(options) - set(_OPTIONS[kind]))
-    if unknown:
-        raise ConfigError(
-            f"source {spec!r}: unknown option {unknown[0]!r} for {kind}: (known: {', '.join(_OPTIONS[kind]) or 'none'})"
-        )
+    options = specs.options("source", spec, kind, query, _OPTIONS[kind])
     return kind, target, options
 
 
