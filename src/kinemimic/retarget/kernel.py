@@ -224,10 +224,39 @@ def leg_features(hip, knee, ankle, L1, L2):
 
 
 @njit(cache=True)
-def _arm_branch(w0, w1, w2, u0, f0, lo, hi, u, f, t_phi, t_theta, sing, bend, n_target, planes):
+def _arm_plane(w0, w1, w2, u0, f0, lo, hi, u, f, planes):
+    """Of the four shoulder solutions ``planes`` that put the elbow axis along ± the operator's arm-plane
+    normal, the feasible one with the smallest summed segment error: (phi, theta, eps, error), error 1e300
+    when none is feasible. It does not depend on the branch, so both branches share it."""
+    best_e = 1e300
+    pb, tb, eb = 0.0, 0.0, 0.0
+    for m in range(4):
+        pm = _wrap(planes[2 * m], lo[0], hi[0])
+        tm = _wrap(planes[2 * m + 1], lo[1], hi[1])
+        if _viol(pm, lo[0], hi[0]) + _viol(tm, lo[1], hi[1]) > 0.0:
+            continue
+        cpm, spm = math.cos(pm), math.sin(pm)
+        ctm, stm = math.cos(tm), math.sin(tm)
+        fm = rot_cs(w1, ctm, -stm, rot_cs(w0, cpm, -spm, f))
+        em = _wrap(sp1(w2, f0, fm), lo[2], hi[2])
+        if _viol(em, lo[2], hi[2]) > 0.0:
+            continue
+        cem, sem = math.cos(em), math.sin(em)
+        u_m = rot_cs(w0, cpm, spm, rot_cs(w1, ctm, stm, u0))
+        f_m = rot_cs(w0, cpm, spm, rot_cs(w1, ctm, stm, rot_cs(w2, cem, sem, f0)))
+        e_m = angle(u_m, u) + angle(f_m, f)
+        if e_m < best_e:
+            best_e = e_m
+            pb, tb, eb = pm, tm, em
+    return pb, tb, eb, best_e
+
+
+@njit(cache=True)
+def _arm_branch(w0, w1, w2, u0, f0, lo, hi, u, f, t_phi, t_theta, sing, bend, n_target, plane):
     """One solution branch of an arm: upper arm exact (the forearm projected on the elbow's plane), blended
-    near the shoulder's singularity; where the arm is bent, the plane-matching alternative when better.
-    (Each angle's cosine and sine are taken once: trigonometry is most of an arm's cost.)"""
+    near the shoulder's singularity; where the arm is bent, the plane-matching alternative ``plane`` (from
+    :func:`_arm_plane`) when better by a margin. (Each angle's cosine and sine are taken once: trigonometry is
+    most of an arm's cost.)"""
     e_b = vrot(w1, t_theta, w2)
     phi_f = sp1(w0, e_b, n_target)
     if abs(phi_f) > math.pi / 2:
@@ -240,35 +269,13 @@ def _arm_branch(w0, w1, w2, u0, f0, lo, hi, u, f, t_phi, t_theta, sing, bend, n_
     ct, st = math.cos(theta), math.sin(theta)
     fl = rot_cs(w1, ct, -st, rot_cs(w0, cp, -sp, f))
     eps = _wrap(sp1(w2, f0, fl), lo[2], hi[2])
-    if bend > 0.999:
+    if bend > 0.999 and plane[3] < 1e299:
         ce, se = math.cos(eps), math.sin(eps)
         u_r = rot_cs(w0, cp, sp, rot_cs(w1, ct, st, u0))
         f_r = rot_cs(w0, cp, sp, rot_cs(w1, ct, st, rot_cs(w2, ce, se, f0)))
         err_a = angle(u_r, u) + angle(f_r, f)
-        best_e = 1e300
-        pb, tb, eb = phi, theta, eps
-        ok = False
-        for m in range(4):
-            pm = _wrap(planes[2 * m], lo[0], hi[0])
-            tm = _wrap(planes[2 * m + 1], lo[1], hi[1])
-            if _viol(pm, lo[0], hi[0]) + _viol(tm, lo[1], hi[1]) > 0.0:
-                continue
-            cpm, spm = math.cos(pm), math.sin(pm)
-            ctm, stm = math.cos(tm), math.sin(tm)
-            fm = rot_cs(w1, ctm, -stm, rot_cs(w0, cpm, -spm, f))
-            em = _wrap(sp1(w2, f0, fm), lo[2], hi[2])
-            if _viol(em, lo[2], hi[2]) > 0.0:
-                continue
-            cem, sem = math.cos(em), math.sin(em)
-            u_m = rot_cs(w0, cpm, spm, rot_cs(w1, ctm, stm, u0))
-            f_m = rot_cs(w0, cpm, spm, rot_cs(w1, ctm, stm, rot_cs(w2, cem, sem, f0)))
-            e_m = angle(u_m, u) + angle(f_m, f)
-            if e_m < best_e:
-                best_e = e_m
-                pb, tb, eb = pm, tm, em
-                ok = True
-        if ok and best_e < err_a - _PLANE_MARGIN:
-            phi, theta, eps = pb, tb, eb
+        if plane[3] < err_a - _PLANE_MARGIN:
+            return plane[0], plane[1], plane[2]
     return phi, theta, eps
 
 
@@ -292,12 +299,12 @@ def arm_candidates(w, u0, f0, lo, hi, u, f):
     uf = cross(u, f)
     bend = _smooth(norm(uf), _BEND_LO, _BEND_HI)
     n_target = unit(uf)
+    plane = (0.0, 0.0, 0.0, 1e300)
     if bend > 0.999:
         planes = sp2(w0, w1, w2, n_target) + sp2(w0, w1, w2, scale(n_target, -1.0))
-    else:
-        planes = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-    a = _arm_branch(w0, w1, w2, u0_, f0_, lo, hi, u, f, t[0], t[1], sing, bend, n_target, planes)
-    b = _arm_branch(w0, w1, w2, u0_, f0_, lo, hi, u, f, t[2], t[3], sing, bend, n_target, planes)
+        plane = _arm_plane(w0, w1, w2, u0_, f0_, lo, hi, u, f, planes)
+    a = _arm_branch(w0, w1, w2, u0_, f0_, lo, hi, u, f, t[0], t[1], sing, bend, n_target, plane)
+    b = _arm_branch(w0, w1, w2, u0_, f0_, lo, hi, u, f, t[2], t[3], sing, bend, n_target, plane)
     return a + b
 
 
