@@ -680,6 +680,13 @@ def format_table(result: dict[str, Any]) -> str:
             gl = r["goals"][key]
             cells.append(f"{gl['value']} {'met' if gl['met'] else 'NOT met'}")
         lines.append(f"  {key} ({robots[0]['goals'][key]['goal']})".ljust(w) + "".join(f"{c:>22}" for c in cells))
+    if "loop" in result:
+        lp = result["loop"]
+        lines.append(
+            f"live loop ({lp['robot']}, {lp['seconds']:g} s at 50 Hz): {lp['ticks']} ticks,"
+            f" {lp['missed_ticks']} missed, jitter p50 {lp['jitter_ms_p50']:.3f} / p99 {lp['jitter_ms_p99']:.2f} ms,"
+            f" compute p50 {lp['compute_ms_p50']:.3f} ms"
+        )
     for name, why in result["skipped"].items():
         lines.append(f"{name}: skipped: {why}")
     return "\n".join(lines)
