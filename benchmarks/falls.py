@@ -1,6 +1,7 @@
 """Falls table: every shared recording retargeted with balance on and off and replayed in MuJoCo physics.
 
-Run: ``python benchmarks/falls.py [--datasets msrc12,utkinect,msr-action3d] [--robot mbot] [--json OUT]``.
+Run: ``python benchmarks/falls.py [--datasets msrc12,utkinect,msr-action3d] [--robot mbot] [--json OUT]``;
+``--balance '{"handover_s": 0.8}'`` overrides BalanceSettings fields (JSON) for the balance-on run.
 """
 
 from __future__ import annotations
@@ -12,6 +13,11 @@ import time
 from dataclasses import replace
 
 import numpy as np
+
+
+def _med(rows: list[dict], key: str, field: str) -> float:
+    v = [x[key][field] for x in rows if x[key][field] is not None]
+    return float(np.median(v)) if v else float("nan")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -29,6 +35,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--mode", default="show")
     ap.add_argument("--limit", type=int, default=0, help="at most this many files per dataset")
     ap.add_argument("--json", help="write the per-file results here")
+    ap.add_argument("--balance", default="{}", help="BalanceSettings fields (JSON) for the balance-on run")
     args = ap.parse_args(argv)
     root = shared_dir()
     if root is None:
@@ -46,7 +53,8 @@ def main(argv: list[str] | None = None) -> int:
             seq = load(f)
             row = {"dataset": ds, "file": f.name, "frames": len(seq)}
             for bal in (True, False):
-                s = replace(PipelineSettings().with_mode(args.mode), balance=BalanceSettings(enabled=bal))
+                kw = json.loads(args.balance) if bal else {}
+                s = replace(PipelineSettings().with_mode(args.mode), balance=BalanceSettings(enabled=bal, **kw))
                 res = Pipeline(robot, s).run(seq)
                 rep = simulate_motion(res.motion, robot, seed=0)
                 fid = fidelity(robot, res.positions_used, res.motion.q, args.mode, mask=res.tracked).summary()
@@ -59,6 +67,7 @@ def main(argv: list[str] | None = None) -> int:
                     "margin_p5_mm": float(np.percentile(m, 5) * 1000) if len(m) else None,
                     "margin_min_mm": float(m.min() * 1000) if len(m) else None,
                     "corrected": int(np.sum(res.motion.stability == 2)),
+                    "model_margin_p5_mm": float(np.percentile(res.balance.margin_m, 5) * 1000),
                 }
             rows.append(row)
             print(
@@ -67,8 +76,11 @@ def main(argv: list[str] | None = None) -> int:
                 f"off {row['off']['fidelity_mean']:.1f}",
                 flush=True,
             )
-    print("\n| dataset | files | falls, balance on | falls, balance off | fidelity on | fidelity off |")
-    print("|---|---|---|---|---|---|")
+    print(
+        "\n| dataset | files | falls, balance on | falls, balance off | fidelity on | fidelity off "
+        "| COM margin p5 on / off, mm (median over files) | model margin p5 on, mm |"
+    )
+    print("|---|---|---|---|---|---|---|---|")
     for ds in args.datasets.split(","):
         r = [x for x in rows if x["dataset"] == ds]
         if not r:
@@ -76,7 +88,9 @@ def main(argv: list[str] | None = None) -> int:
         print(
             f"| {ds} | {len(r)} | {sum(x['on']['fell'] for x in r)} | {sum(x['off']['fell'] for x in r)} | "
             f"{np.mean([x['on']['fidelity_mean'] for x in r]):.1f} | "
-            f"{np.mean([x['off']['fidelity_mean'] for x in r]):.1f} |"
+            f"{np.mean([x['off']['fidelity_mean'] for x in r]):.1f} | "
+            f"{_med(r, 'on', 'margin_p5_mm'):.0f} / {_med(r, 'off', 'margin_p5_mm'):.0f} | "
+            f"{_med(r, 'on', 'model_margin_p5_mm'):.0f} |"
         )
     print(f"\n{time.perf_counter() - t0:.0f} s")
     if args.json:

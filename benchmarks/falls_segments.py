@@ -1,11 +1,13 @@
 """Falls per action segment of UTKinect-Action3D: each labelled action retargeted and replayed on its own
 (a whole sequence ends at its first fall, so later actions would go untested).
 
-Run: ``python benchmarks/falls_segments.py``.
+Run: ``python benchmarks/falls_segments.py [--balance JSON]`` (BalanceSettings fields, e.g. ``'{"handover_s": 0.8}'``).
 """
 
 from __future__ import annotations
 
+import argparse
+import json
 import sys
 from collections import defaultdict
 
@@ -13,12 +15,19 @@ import numpy as np
 
 
 def main(argv: list[str] | None = None) -> int:
-    from kinemimic.pipeline import Pipeline
+    from dataclasses import replace
+
+    from kinemimic.balance import BalanceSettings
+    from kinemimic.pipeline import Pipeline, PipelineSettings
     from kinemimic.robot import RobotModel
     from kinemimic.shared import shared_dir
     from kinemimic.sim import simulate_motion
     from kinemimic.sources import load, split_segments
 
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--balance", default="{}", help="BalanceSettings fields (JSON)")
+    args = ap.parse_args(argv)
+    settings = replace(PipelineSettings(), balance=BalanceSettings(**json.loads(args.balance)))
     root = shared_dir()
     if root is None:
         print("shared data folder not found", file=sys.stderr)
@@ -29,7 +38,7 @@ def main(argv: list[str] | None = None) -> int:
         for label, seg in split_segments(load(f)):
             if len(seg) < 4 or not seg.tracked.any():
                 continue
-            res = Pipeline(robot).run(seg)
+            res = Pipeline(robot, settings).run(seg)
             falls[label].append(simulate_motion(res.motion, robot, seed=0).fell)
     print("| action | segments | falls, balance on |")
     print("|---|---|---|")

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from kinemimic.balance import BalanceSettings
+from kinemimic.balance import Balancer, BalanceSettings
 from kinemimic.metrics import fidelity
 from kinemimic.motion import CORRECTED
 from kinemimic.pipeline import Pipeline, PipelineSettings
@@ -157,3 +157,35 @@ def test_balancing_changes_the_pose_little() -> None:
     for seg in ("upper_arm", "forearm", "trunk"):
         assert abs(f_on["per_segment"][seg]["mean"] - f_off["per_segment"][seg]["mean"]) < 0.01
     assert f_on["mean"] - f_off["mean"] < 2.0
+
+
+def _lift_heights(T: int, start: int, stop: int, lift_m: float = 0.12) -> np.ndarray:
+    """The operator's ankle heights (T, 2): the left foot lifted ``lift_m`` over frames [start, stop)."""
+    h = np.zeros((T, 2))
+    h[start:stop, 0] = lift_m
+    return h
+
+
+def test_no_single_leg_support_from_a_bend_or_a_crouch() -> None:
+    """A foot-height difference while both hips are flexed (a squat: Kinect's ankles jump in bends and pick-ups)
+    does not start single-leg support; the same difference while standing does."""
+    pipe = Pipeline(ROBOT)
+    legs = pipe.retargeter.legs
+    for name, expect_single in (("squat", False), ("raise hand", True)):
+        seq = choreography([m for m in MOVES if m.name == name])
+        res = pipe.run(seq)
+        q = res.q_unbalanced
+        flex = np.minimum(-q[:, legs["l"].idx[2]], -q[:, legs["r"].idx[2]])  # M-bot: flexion is negative pitch
+        deep = flex > np.deg2rad(pipe.settings.balance.single_max_flex_deg + 5)
+        if expect_single:
+            assert not deep.any()
+            span = np.arange(len(q) // 4, 3 * len(q) // 4)
+        else:
+            span = np.nonzero(deep)[0]
+            assert len(span) > seq.fps  # over a second deep in the squat
+            span = np.arange(span[0], span[-1] + 1)
+            assert deep[span].all()
+        heights = _lift_heights(len(q), span[0], span[-1] + 1)
+        b = Balancer(ROBOT, pipe.retargeter, pipe.settings.balance).run(q, seq.t, heights)
+        single = b.support[span] != 0
+        assert single.any() == expect_single, name

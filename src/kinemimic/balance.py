@@ -27,6 +27,14 @@ Beyond the paper's sketch:
   the swing foot is held on the ground (its leg lengthened, or the support leg dropped, since a rigid robot on
   two flat feet cannot shift its COM sideways with its ankles alone); the swing foot is released to its
   imitated lift once V has nearly reached the support foot, and the support leg's drop fades out slowly.
+- **When to stand on one leg** (measured in physics on the shared recordings; ``benchmarks/diagnose_falls.py``):
+  most falls with balance on came in or just after single-leg support — false starts in bends and pick-ups
+  (Kinect's ankles jump when the operator bends), and short lifts (steps, kicks) that end before the weight
+  has moved. So single support starts only from a stance with at least one hip nearly straight
+  (``single_max_flex_deg``: both hips flexed is a bend or a crouch), after a lift held ``debounce_s`` (0.5 s),
+  and the weight moves over ``handover_s`` (1.0 s). A faster handover fell more, not less (0.4 s: 66 of 270
+  MSR Action3D recordings against 42 at 0.8 s): the smooth shift's peak COM acceleration, 6·d/T², moves the
+  ZMP by h/g·a, about 7 mm at 0.8 s for d ≈ 35 mm, h ≈ 0.2 m, but 27 mm at 0.4 s, nearly the sole's half width.
 
 No iterations: every step is a few vector products. The per-frame mathematics is compiled
 (:mod:`kinemimic.balance_kernel`); this module holds the settings, the state and the driver.
@@ -60,20 +68,23 @@ class BalanceSettings:
     ``inset_m``: how far inside the segment a corrected pose puts the COM.
     ``center_com``: in double support keep the COM over the middle of the feet with the leg lengths (default)
     rather than anywhere over the segment between them (the paper's model, with Fig. 7's correction).
+    ``single_max_flex_deg``: single support does not start while both hips are flexed beyond this (a bend, a
+    squat, a pick-up); 180 turns the check off.
     """
 
     enabled: bool = True
     ball_radius_m: float | None = None
     single_on_m: float = 0.07
     single_off_m: float = 0.035
-    debounce_s: float = 0.15
+    debounce_s: float = 0.5
     baseline_tau_s: float = 3.0
-    handover_s: float = 0.8
+    handover_s: float = 1.0
     release_at: float = 0.85
     max_support_drop_m: float = 0.03
     drop_fade_m_s: float = 0.03
     center_com: bool = True
     inset_m: float = 0.012
+    single_max_flex_deg: float = 15.0
 
 
 @dataclass(frozen=True)
@@ -169,7 +180,7 @@ class Balancer:
             rt._k_leg_idx, rt._k_leg_w, rt._k_leg_lo, rt._k_leg_hi, rt._k_leg_t0, rt._k_leg_s0, rt._k_leg_n0,
             rt._k_leg_L, s.single_on_m, s.single_off_m, s.debounce_s, s.baseline_tau_s, s.handover_s,
             s.release_at, s.max_support_drop_m, s.drop_fade_m_s, s.inset_m, self.ball_radius_m, s.center_com,
-            self.robot.sole_half_length_m, self.robot.sole_half_width_m,
+            self.robot.sole_half_length_m, self.robot.sole_half_width_m, np.deg2rad(s.single_max_flex_deg),
             stab, sup, v, out["margin"], out["short"], out["alpha"], out["beta"], out["gamma"],
         )  # fmt: skip
         return BalanceResult(q, stab, com, sup, v, out["margin"], out["short"], out["alpha"], out["beta"],

@@ -31,12 +31,19 @@ def _angle(a, b):
     return math.acos(min(max(c, -1.0), 1.0))
 
 
+@njit(cache=True, inline="always")
+def _hip_flexion(qi, leg_idx, leg_lo, leg_hi, k):
+    """Leg ``k``'s hip pitch (rad) measured positive forward: flexion is the side of the larger range."""
+    a = qi[leg_idx[k][2]]
+    return -a if -leg_lo[k, 2] > leg_hi[k, 2] else a
+
+
 @njit(cache=True)
 def balance_frames(
     q, t, heights, imu, has_imu, com, anc, st,
     leg_idx, leg_w, leg_lo, leg_hi, leg_t0, leg_s0, leg_n0, leg_L,
     single_on, single_off, debounce, baseline_tau, handover, release_at, max_drop, drop_fade, inset_m,
-    ball_radius, center_com, sole_hl, sole_hw,
+    ball_radius, center_com, sole_hl, sole_hw, single_max_flex,
     out_stab, out_support, out_v, out_margin, out_short, out_alpha, out_beta, out_gamma,
 ):  # fmt: skip
     T = q.shape[0]
@@ -69,6 +76,11 @@ def balance_frames(
             if abs(d) < single_off:
                 st[S_BASE] += min(dt / baseline_tau, 1.0) * d
             want = RIGHT if d > single_on else (LEFT if d < -single_on else DOUBLE)
+            # a bend or a crouch (both hips flexed) is no stance to stand on one leg from
+            if min(_hip_flexion(q[i], leg_idx, leg_lo, leg_hi, 0), _hip_flexion(q[i], leg_idx, leg_lo, leg_hi, 1)) > (
+                single_max_flex
+            ):
+                want = DOUBLE
             if want != DOUBLE and want == int(st[S_WANT]):
                 st[S_PEND] += dt
             else:
