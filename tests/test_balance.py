@@ -76,8 +76,9 @@ def test_a_pose_leaning_past_a_foot_is_corrected_by_shortening_the_far_leg() -> 
 
 
 def test_single_leg_support_puts_the_com_over_the_standing_foot() -> None:
+    """The model of §5.4 (without the legs' rate limit, under which the soles lag the pose while it binds)."""
     seq = choreography([m for m in MOVES if m.name == "stand on one leg"])
-    res = Pipeline(ROBOT).run(seq)
+    res = Pipeline(ROBOT, _settings(True, leg_rate_deg_s=1e9)).run(seq)
     b = res.balance
     single = np.nonzero(b.support == 2)[0]
     assert len(single) > 20  # the left foot is lifted: standing on the right
@@ -189,3 +190,43 @@ def test_no_single_leg_support_from_a_bend_or_a_crouch() -> None:
         b = Balancer(ROBOT, pipe.retargeter, pipe.settings.balance).run(q, seq.t, heights)
         single = b.support[span] != 0
         assert single.any() == expect_single, name
+
+
+def test_the_legs_move_no_faster_than_the_rate_limit_and_together() -> None:
+    """A jump of the legs (a squat entered at once) is spread over time: no leg joint faster than
+    ``leg_rate_deg_s``, all twelve scaled by one factor (the soles keep their relation while it binds)."""
+    seq = choreography([m for m in MOVES if m.name == "squat"])
+    pipe = Pipeline(ROBOT)
+    q = pipe.run(seq).q_unbalanced
+    jump = np.concatenate([np.repeat(q[:1], 15, axis=0), np.repeat(q[q.shape[0] // 2][None], 45, axis=0)])
+    t = np.arange(len(jump)) / 30.0
+    s = pipe.settings.balance
+    b = Balancer(ROBOT, pipe.retargeter, s).run(jump, t)
+    free = Balancer(ROBOT, pipe.retargeter, replace(s, leg_rate_deg_s=1e9)).run(jump, t)
+    legs = np.concatenate([pipe.retargeter.legs[k].idx for k in ("l", "r")])
+    speed = np.degrees(np.abs(np.diff(b.q[:, legs], axis=0))) * 30.0
+    assert speed.max() <= s.leg_rate_deg_s + 1e-6
+    assert speed.max() > 0.9 * s.leg_rate_deg_s  # the jump was faster: the limit bound
+    assert np.abs(b.q[-1, legs] - free.q[-1, legs]).max() < 1e-6  # and the pose is reached
+    # one factor for all leg joints on the first limited frame
+    d_lim = b.q[15, legs] - b.q[14, legs]
+    d_free = free.q[15, legs] - b.q[14, legs]
+    big = np.abs(d_free) > 1e-3
+    ratio = d_lim[big] / d_free[big]
+    assert ratio.max() - ratio.min() < 1e-6
+
+
+@pytest.mark.slow
+def test_bend_kick_and_swing_recordings_that_used_to_fall_stand(shared: Path) -> None:
+    """MSR Action3D bend (a13), forward kick (a14) and tennis swing (a17) of subjects 1 and 3: with the earlier
+    single-leg timing (0.15 s debounce, 0.8 s handover, from any stance) and no leg rate limit the robot fell
+    on each in physics; with the defaults it stands."""
+    from kinemimic.sources import load
+
+    earlier = {"debounce_s": 0.15, "handover_s": 0.8, "single_max_flex_deg": 180.0, "leg_rate_deg_s": 1e9}
+    for name in ("a13_s03_e01", "a14_s01_e01", "a17_s03_e03"):
+        seq = load(shared / "data" / "msr-action3d" / f"{name}_skeleton3D.txt")
+        now = simulate_motion(Pipeline(ROBOT).run(seq).motion, ROBOT, seed=0)
+        before = simulate_motion(Pipeline(ROBOT, _settings(True, **earlier)).run(seq).motion, ROBOT, seed=0)
+        assert before.fell, name
+        assert not now.fell, (name, now.summary())

@@ -35,6 +35,10 @@ Beyond the paper's sketch:
   and the weight moves over ``handover_s`` (1.0 s). A faster handover fell more, not less (0.4 s: 66 of 270
   MSR Action3D recordings against 42 at 0.8 s): the smooth shift's peak COM acceleration, 6·d/T², moves the
   ZMP by h/g·a, about 7 mm at 0.8 s for d ≈ 35 mm, h ≈ 0.2 m, but 27 mm at 0.4 s, nearly the sole's half width.
+- **Leg rate limit** (``leg_rate_deg_s``, 120°/s, half the servos' speed): the balanced legs move at most that
+  fast, all twelve leg joints scaled by one factor so the soles keep the relation the ankles set. A jump in the
+  skeleton (Kinect losing the legs) or in the correction (a handover, a lengthened leg) otherwise throws the
+  robot off its feet; limiting each joint on its own fell far more often (the ankles lag the hips).
 
 No iterations: every step is a few vector products. The per-frame mathematics is compiled
 (:mod:`kinemimic.balance_kernel`); this module holds the settings, the state and the driver.
@@ -69,7 +73,8 @@ class BalanceSettings:
     ``center_com``: in double support keep the COM over the middle of the feet with the leg lengths (default)
     rather than anywhere over the segment between them (the paper's model, with Fig. 7's correction).
     ``single_max_flex_deg``: single support does not start while both hips are flexed beyond this (a bend, a
-    squat, a pick-up); 180 turns the check off.
+    squat, a pick-up); 180 turns the check off. ``leg_rate_deg_s``: the fastest any leg joint may move, all leg
+    joints slowed together.
     """
 
     enabled: bool = True
@@ -85,6 +90,7 @@ class BalanceSettings:
     center_com: bool = True
     inset_m: float = 0.012
     single_max_flex_deg: float = 15.0
+    leg_rate_deg_s: float = 120.0
 
 
 @dataclass(frozen=True)
@@ -123,7 +129,9 @@ class BalanceState:
     handover weights, the support-detection baseline and debounce, the support legs' drops."""
 
     vec: NDArray[np.float64] = field(
-        default_factory=lambda: np.array([0, 0, 0, np.nan, np.nan, 0, 0, 0, 0, np.nan], dtype=np.float64)
+        default_factory=lambda: np.concatenate(
+            [[0, 0, 0, np.nan, np.nan, 0, 0, 0, 0, np.nan], np.full(balance_kernel.STATE_SIZE - 10, np.nan)]
+        )
     )
 
     @property
@@ -181,6 +189,7 @@ class Balancer:
             rt._k_leg_L, s.single_on_m, s.single_off_m, s.debounce_s, s.baseline_tau_s, s.handover_s,
             s.release_at, s.max_support_drop_m, s.drop_fade_m_s, s.inset_m, self.ball_radius_m, s.center_com,
             self.robot.sole_half_length_m, self.robot.sole_half_width_m, np.deg2rad(s.single_max_flex_deg),
+            np.deg2rad(s.leg_rate_deg_s),
             stab, sup, v, out["margin"], out["short"], out["alpha"], out["beta"], out["gamma"],
         )  # fmt: skip
         return BalanceResult(q, stab, com, sup, v, out["margin"], out["short"], out["alpha"], out["beta"],

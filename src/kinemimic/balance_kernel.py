@@ -12,9 +12,12 @@ from numba import njit
 
 from kinemimic.retarget.kernel import _cross, _dot, _norm, _unit, ankles_for_up, leg_solve, rotate
 
-# state vector layout
+# state vector layout: the support phase, the handover weights (left, right), the last frame's time, the
+# support detection's baseline, wanted phase and pending time, the support legs' drops and when they were last
+# updated, then the last commanded leg joints (left leg's six, right leg's six; NaN before the first frame)
 S_SUPPORT, S_WL, S_WR, S_T, S_BASE, S_WANT, S_PEND, S_DROP_L, S_DROP_R, S_DROP_T = range(10)
-STATE_SIZE = 10
+S_QPREV = 10
+STATE_SIZE = 22
 DOUBLE, LEFT, RIGHT = 0, 1, 2
 STABLE, LIMIT, CORRECTED = 0, 1, 2
 
@@ -43,7 +46,7 @@ def balance_frames(
     q, t, heights, imu, has_imu, com, anc, st,
     leg_idx, leg_w, leg_lo, leg_hi, leg_t0, leg_s0, leg_n0, leg_L,
     single_on, single_off, debounce, baseline_tau, handover, release_at, max_drop, drop_fade, inset_m,
-    ball_radius, center_com, sole_hl, sole_hw, single_max_flex,
+    ball_radius, center_com, sole_hl, sole_hw, single_max_flex, leg_rate,
     out_stab, out_support, out_v, out_margin, out_short, out_alpha, out_beta, out_gamma,
 ):  # fmt: skip
     T = q.shape[0]
@@ -267,4 +270,21 @@ def balance_frames(
             out_margin[i] = min(sole_hl, sole_hw) - _norm(rf)
         for j in range(3):
             out_v[i, j] = v[j]
+
+        # ---- the legs move at most ``leg_rate`` rad/s (a jump in the skeleton or a sudden correction would throw
+        # the robot off its feet): all twelve leg joints scaled by one factor, so the soles stay as set together
+        f = 1.0
+        if not math.isnan(st[S_QPREV]) and dt > 0.0:
+            big = 0.0
+            for k in range(2):
+                for j in range(6):
+                    big = max(big, abs(q[i, leg_idx[k][j]] - st[S_QPREV + 6 * k + j]))
+            if big > leg_rate * dt:
+                f = leg_rate * dt / big
+        for k in range(2):
+            for j in range(6):
+                if f < 1.0:
+                    prev = st[S_QPREV + 6 * k + j]
+                    q[i, leg_idx[k][j]] = prev + f * (q[i, leg_idx[k][j]] - prev)
+                st[S_QPREV + 6 * k + j] = q[i, leg_idx[k][j]]
     st[S_DROP_T] = drop_last
