@@ -30,8 +30,8 @@ Beyond the paper's sketch:
 - **When to stand on one leg** (measured in physics on the shared recordings; ``benchmarks/diagnose_falls.py``):
   most falls with balance on came in or just after single-leg support — false starts in bends and pick-ups
   (Kinect's ankles jump when the operator bends), and short lifts (steps, kicks) that end before the weight
-  has moved. So single support starts only from a stance with at least one hip nearly straight
-  (``single_max_flex_deg``: both hips flexed is a bend or a crouch), after a lift held ``debounce_s`` (0.5 s),
+  has moved. So single support starts only with the support leg's hip nearly straight (``single_max_flex_deg``:
+  a flexed support hip is a bend, a crouch or a lunge), after a lift held ``debounce_s`` (0.5 s),
   and the weight moves over ``handover_s`` (1.0 s). A faster handover fell more, not less (0.4 s: 66 of 270
   MSR Action3D recordings against 42 at 0.8 s): the smooth shift's peak COM acceleration, 6·d/T², moves the
   ZMP by h/g·a, about 7 mm at 0.8 s for d ≈ 35 mm, h ≈ 0.2 m, but 27 mm at 0.4 s, nearly the sole's half width.
@@ -72,8 +72,8 @@ class BalanceSettings:
     ``inset_m``: how far inside the segment a corrected pose puts the COM.
     ``center_com``: in double support keep the COM over the middle of the feet with the leg lengths (default)
     rather than anywhere over the segment between them (the paper's model, with Fig. 7's correction).
-    ``single_max_flex_deg``: single support does not start while both hips are flexed beyond this (a bend, a
-    squat, a pick-up); 180 turns the check off. ``leg_rate_deg_s``: the fastest any leg joint may move, all leg
+    ``single_max_flex_deg``: single support does not start while the support leg's hip is flexed beyond this (a
+    bend, a squat, a lunge to pick something up); 180 turns the check off. ``leg_rate_deg_s``: the fastest any leg joint may move, all leg
     joints slowed together.
     """
 

@@ -79,8 +79,8 @@ def balance_frames(
             if abs(d) < single_off:
                 st[S_BASE] += min(dt / baseline_tau, 1.0) * d
             want = RIGHT if d > single_on else (LEFT if d < -single_on else DOUBLE)
-            # a bend or a crouch (both hips flexed) is no stance to stand on one leg from
-            if min(_hip_flexion(q[i], leg_idx, leg_lo, leg_hi, 0), _hip_flexion(q[i], leg_idx, leg_lo, leg_hi, 1)) > (
+            # a bend, a crouch or a lunge (the support leg's hip flexed) is no stance to stand on one leg from
+            if want != DOUBLE and _hip_flexion(q[i], leg_idx, leg_lo, leg_hi, 0 if want == LEFT else 1) > (
                 single_max_flex
             ):
                 want = DOUBLE
