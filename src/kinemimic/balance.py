@@ -73,8 +73,8 @@ class BalanceSettings:
     ``center_com``: in double support keep the COM over the middle of the feet with the leg lengths (default)
     rather than anywhere over the segment between them (the paper's model, with Fig. 7's correction).
     ``single_max_flex_deg``: single support does not start while the support leg's hip is flexed beyond this (a
-    bend, a squat, a lunge to pick something up); 180 turns the check off. ``leg_rate_deg_s``: the fastest any leg joint may move, all leg
-    joints slowed together.
+    bend, a squat, a lunge to pick something up); 180 turns the check off. ``leg_rate_deg_s``: the fastest any
+    leg joint may move, all leg joints slowed together.
     """
 
     enabled: bool = True
