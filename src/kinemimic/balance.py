@@ -156,6 +156,17 @@ class Balancer:
         self.com_height_m = float(com0[2] - sole[2])
         r = self.settings.ball_radius_m
         self.ball_radius_m = float(r if r is not None else self.com_height_m * np.tan(robot.backlash_rad))
+        s, rt = self.settings, retargeter
+        #: the settings and the legs' rest geometry as the kernel's tuple (order: ``balance_kernel.PARAMS``)
+        self.params = (
+            rt._k_leg_idx, rt._k_leg_w, rt._k_leg_lo, rt._k_leg_hi, rt._k_leg_t0, rt._k_leg_s0, rt._k_leg_n0,
+            rt._k_leg_L, float(s.single_on_m), float(s.single_off_m), float(s.debounce_s), float(s.baseline_tau_s),
+            float(s.handover_s), float(s.release_at), float(s.max_support_drop_m), float(s.drop_fade_m_s),
+            float(s.inset_m), self.ball_radius_m, bool(s.center_com), float(robot.sole_half_length_m),
+            float(robot.sole_half_width_m), float(np.deg2rad(s.single_max_flex_deg)),
+            float(np.deg2rad(s.leg_rate_deg_s)),
+        )  # fmt: skip
+        assert len(self.params) == len(balance_kernel.PARAMS)
 
     # ---------------------------------------------------------------------------------------------- support
 
@@ -182,14 +193,8 @@ class Balancer:
         stab = np.empty(T, np.int8)
         sup = np.empty(T, np.int8)
         v = np.empty((T, 3))
-        s, rt = self.settings, self.rt
         balance_kernel.balance_frames(
-            q, np.ascontiguousarray(t, dtype=np.float64), heights, imu, has_imu, com, anc, st.vec,
-            rt._k_leg_idx, rt._k_leg_w, rt._k_leg_lo, rt._k_leg_hi, rt._k_leg_t0, rt._k_leg_s0, rt._k_leg_n0,
-            rt._k_leg_L, s.single_on_m, s.single_off_m, s.debounce_s, s.baseline_tau_s, s.handover_s,
-            s.release_at, s.max_support_drop_m, s.drop_fade_m_s, s.inset_m, self.ball_radius_m, s.center_com,
-            self.robot.sole_half_length_m, self.robot.sole_half_width_m, np.deg2rad(s.single_max_flex_deg),
-            np.deg2rad(s.leg_rate_deg_s),
+            q, np.ascontiguousarray(t, dtype=np.float64), heights, imu, has_imu, com, anc, st.vec, self.params,
             stab, sup, v, out["margin"], out["short"], out["alpha"], out["beta"], out["gamma"],
         )  # fmt: skip
         return BalanceResult(q, stab, com, sup, v, out["margin"], out["short"], out["alpha"], out["beta"],

@@ -127,6 +127,8 @@ class Pipeline:
         self._avg = MovingAverage(window_samples(f, rate_hz or self.stream_rate_hz, self._leg_mask()))
         self._avg.ensure(self.robot.n)
         self._cfg: tuple[Any, ...] | None = None
+        self._one: tuple[tuple[Any, ...], tuple[Any, ...]] | None = None
+        self._zeros_imu = np.zeros((1, 2))
         self._vel = VelocityLimit(self.robot.max_velocity_rad_s)
         self._branch = np.full(2, -1, np.int64)
         self._up_state = np.zeros(pipeline_kernel.UP_STATE_SIZE)
@@ -137,32 +139,50 @@ class Pipeline:
 
     # ------------------------------------------------------------------------------------------------ core
 
+    def _buffers(self, T: int, reuse: bool = False) -> tuple[tuple[Any, ...], tuple[Any, ...]]:
+        """The kernel's outputs for T frames (:data:`pipeline_kernel.OUT` and ``BAL_OUT``); with ``reuse`` (a
+        live step, which copies what it keeps) one frame's are made once and reused."""
+        if reuse and self._one is not None:
+            return self._one
+        n, k = self.robot.n, len(self._want)
+        out = (np.empty((T, 20, 3)), np.empty((T, 20), np.bool_), np.empty((T, n)), np.empty((T, n)),
+               np.empty((T, n), np.bool_), np.empty((T, 2)), np.empty((T, 3)), np.empty((T, k, 3)))  # fmt: skip
+        bout = (np.empty((T, n)), np.empty((T, n)), np.empty(T, np.int8), np.empty(T, np.int8), np.empty((T, 3)),
+                *(np.empty(T) for _ in range(5)))  # fmt: skip
+        if reuse:
+            self._one = (out, bout)
+        return out, bout
+
     def _process(
-        self, P: FloatArray, t: FloatArray, imu_rp: FloatArray | None = None
+        self, P: FloatArray, t: FloatArray, imu_rp: FloatArray | None = None, reuse: bool = False
     ) -> tuple[FloatArray, BalanceResult, FloatArray, NDArray[np.bool_], dict[str, float]]:
         c0 = time.perf_counter()
-        T, n = P.shape[0], self.robot.n
-        Pg = np.empty((T, 20, 3))
-        mask = np.empty((T, 20), np.bool_)
-        raw = np.empty((T, n))
-        q = np.empty((T, n))
-        limited = np.empty((T, n), np.bool_)
-        heights = np.empty((T, 2))
-        want = self._want
-        com = np.empty((T, 3))
-        anc = np.empty((T, len(want), 3))
+        T = P.shape[0]
+        out, bout = self._buffers(T, reuse and T == 1)
+        Pg, mask, raw, q, limited, heights, com, anc = out
+        on = self.settings.balance.enabled
+        has_imu = imu_rp is not None
+        imu = np.ascontiguousarray(imu_rp, dtype=np.float64).reshape(T, 2) if has_imu else self._no_imu(T)
+        bal_t = (on, imu, has_imu, self._bstate.vec, self.balancer.params, self.calibration, bout)
         front = pipeline_kernel.front_frames_parallel if T >= self.parallel_from else pipeline_kernel.front_frames
         g, a, v = self._gate, self._avg, self._vel
         state = (g._last, g._t, g._count, self._branch, a.buf, a.pos, v.state_q, v.state_t, self._up_state)
-        out = (Pg, mask, raw, q, limited, heights, com, anc)
-        g.rejected += front(P, t, self._mode == "mirror", self._front_cfg(), state, out)
+        g.rejected += front(P, t, self._mode == "mirror", self._front_cfg(), state, out, bal_t)
+        if on:
+            bq, cmd, stab, sup, vv, margin, short, alpha, beta, gamma = bout
+            bal = BalanceResult(bq, stab, com, sup, vv, margin, short, alpha, beta, gamma)
+        else:
+            bal = self.balancer.run(q, t, heights, imu_rp, self._bstate)
+            cmd = np.clip(bal.q, self.robot.lower_rad, self.robot.upper_rad)
+            limited |= cmd != bal.q
+            cmd += self.calibration
         c1 = time.perf_counter()
-        bal = self.balancer.run(q, t, heights, imu_rp, self._bstate)
-        qb = np.clip(bal.q, self.robot.lower_rad, self.robot.upper_rad)
-        limited |= qb != bal.q
-        qb += self.calibration
-        c2 = time.perf_counter()
-        return qb, bal, q, limited, {"front": (c1 - c0) * 1e3, "balance": (c2 - c1) * 1e3}
+        return cmd, bal, q, limited, {"pipeline": (c1 - c0) * 1e3}
+
+    def _no_imu(self, T: int) -> FloatArray:
+        if self._zeros_imu.shape[0] < T:
+            self._zeros_imu = np.zeros((T, 2))
+        return self._zeros_imu[:T]
 
     # --------------------------------------------------------------------------------------------- drivers
 
@@ -212,7 +232,7 @@ class Pipeline:
         P = np.array(skeleton.positions, dtype=np.float64).reshape(1, 20, 3)  # writable, as compiled for
         t = np.array([skeleton.t], dtype=np.float64)
         imu = None if imu_rp is None else np.asarray(imu_rp, dtype=np.float64).reshape(1, 2)
-        q, bal, _, limited, _ = self._process(P, t, imu)
+        q, bal, _, limited, _ = self._process(P, t, imu, reuse=True)
         cmd = JointCommand(
             t=skeleton.t,
             q=q[0],

@@ -1,7 +1,8 @@
-"""The pipeline's stages before balance, fused into one compiled loop over frames: outlier gate → (mirror) →
-closed-form retargeting → moving average → joint limits → velocity limit → the world's up direction and the
-operator's ankle heights along it. One call serves a whole recording (batch) and one frame (streaming): every
-stage's state lives in arrays the caller keeps, so both paths run the same code.
+"""The pipeline's stages fused into one compiled loop over frames: outlier gate → (mirror) → closed-form
+retargeting → moving average → joint limits → velocity limit → the world's up direction and the operator's
+ankle heights along it → the COM and the feet → balance → limits → calibration. One call serves a whole
+recording (batch) and one frame (streaming): every stage's state lives in arrays the caller keeps, so both paths
+run the same code.
 """
 
 from __future__ import annotations
@@ -11,6 +12,8 @@ import math
 import numpy as np
 from numba import njit, prange
 
+from kinemimic.balance_kernel import balance_frame
+from kinemimic.balance_kernel import scratch as balance_scratch
 from kinemimic.filters import average_frame, gate_frame, velocity_frame
 from kinemimic.retarget.kernel import retarget_parts, select_branches
 from kinemimic.robot.fk_kernel import fk_frame, fk_scratch
@@ -50,6 +53,39 @@ CFG = ("max_speed", "margin", "persist", "rp", "avg_on", "windows", "lower", "up
        "fk", "want")  # fmt: skip
 STATE = ("gate_last", "gate_t", "gate_count", "branch", "avg_buf", "avg_pos", "vel_q", "vel_t", "up")
 OUT = ("pg", "mask", "raw", "q", "limited", "heights", "com", "anc")
+#: the balance stage's tuple: whether it runs, its inputs, state and settings, then its outputs (:data:`BAL_OUT`)
+BAL = ("on", "imu", "has_imu", "state", "params", "calibration", "out")
+BAL_OUT = ("q", "command", "stability", "support", "v", "margin", "shortened", "alpha", "beta", "gamma")
+
+
+@njit(cache=True)
+def _balance_one(i, q, t, heights, com, anc, limited, lower, upper, bal, scr):
+    """Frame i through the balance stage (§5), then the limits (eq. 1) and the calibration offsets (§6.1):
+    the balanced pose and the command into ``bal``'s outputs."""
+    _, imu, has_imu, st, bp, cal, bout = bal
+    out_q, out_cmd, out_stab, out_sup, out_v, out_margin, out_short, out_alpha, out_beta, out_gamma = bout
+    row = out_q[i]
+    n = row.shape[0]
+    for j in range(n):
+        row[j] = q[i, j]
+    stab, sup, v, margin, short, alpha, beta, gamma = balance_frame(
+        row, t[i], heights[i, 0], heights[i, 1], imu[i, 0], imu[i, 1], has_imu, com[i], anc[i], st, bp, scr
+    )
+    out_stab[i] = stab
+    out_sup[i] = sup
+    out_v[i, 0] = v[0]
+    out_v[i, 1] = v[1]
+    out_v[i, 2] = v[2]
+    out_margin[i] = margin
+    out_short[i] = short
+    out_alpha[i] = alpha
+    out_beta[i] = beta
+    out_gamma[i] = gamma
+    for j in range(n):
+        x = min(max(row[j], lower[j]), upper[j])
+        if x != row[j]:
+            limited[i, j] = True
+        out_cmd[i, j] = x + cal[j]
 
 
 @njit(cache=True)
@@ -87,13 +123,15 @@ def _filter_frame(raw, t, avg_on, avg_buf, avg_pos, windows, lower, upper, vel_o
 
 
 @njit(cache=True)
-def front_frames(P, t, mirror, cfg, state, out):
+def front_frames(P, t, mirror, cfg, state, out, bal):
     """Every stage before balance for each frame of P (T, 20, 3) at times t (T,): gated positions ``out_pg``,
     rejected joints ``out_mask`` (T, 20), retargeted angles ``out_raw`` (T, n), filtered and limited angles
     ``out_q`` (T, n), where a limit bit ``out_limited`` (T, n), the operator's ankle heights (left, right) along
     the estimated up ``out_heights`` (T, 2), and at ``out_q`` the robot's COM ``out_com`` (T, 3) and the anchors
     of joints ``want`` ``out_anc`` (T, k, 3) (``fk``: ``RobotModel.fk_params``). Returns the number of rejected
-    joints. ``cfg``, ``state`` and ``out`` are tuples in :data:`CFG`, :data:`STATE` and :data:`OUT` order.
+    joints. ``cfg``, ``state`` and ``out`` are tuples in :data:`CFG`, :data:`STATE` and :data:`OUT` order;
+    with ``bal`` (:data:`BAL`) on, each frame then goes through the balance stage, the limits and the
+    calibration (:func:`_balance_one`).
     """
     max_speed, margin, persist, rp, avg_on, windows, lower, upper, vel_on, v_max, up_tau, fk, want = cfg
     gate_last, gate_t, gate_count, branch_state, avg_buf, avg_pos, vel_q, vel_t, up_st = state
@@ -101,6 +139,7 @@ def front_frames(P, t, mirror, cfg, state, out):
     parent, b_pos, b_R, b_ipos, mass, jnt0, jntn, hinge, jpos, jaxis, qadr, qpos0, qidx = fk
     qpos = qpos0.copy()
     xpos, xmat, anchor = fk_scratch(parent.shape[0], hinge.shape[0])
+    bscr = balance_scratch(bal[4][7])
     n = out_q.shape[1]
     pm = np.empty((20, 3))
     ph = np.empty((20, 3))
@@ -125,11 +164,13 @@ def front_frames(P, t, mirror, cfg, state, out):
         fk_frame(qpos, parent, b_pos, b_R, b_ipos, mass, jnt0, jntn, hinge, jpos, jaxis, qadr, want, xpos, xmat,
                  anchor, out_com[i], out_anc[i])  # fmt: skip
         _heights(pm, t[i], up_tau, up_st, out_heights[i])
+        if bal[0]:
+            _balance_one(i, out_q, t, out_heights, out_com, out_anc, out_limited, lower, upper, bal, bscr)
     return rejected
 
 
 @njit(cache=True, parallel=True)
-def front_frames_parallel(P, t, mirror, cfg, state, out):
+def front_frames_parallel(P, t, mirror, cfg, state, out, bal):
     """:func:`front_frames` for a whole recording on every core: the same per-frame functions, the stateless
     ones (mirror, the retargeting but for the arms' branch choice, the forward kinematics) spread over the
     frames, the stateful ones (gate, branch choice, filters, up) in order. Same arguments, same results."""
@@ -169,4 +210,8 @@ def front_frames_parallel(P, t, mirror, cfg, state, out):
                 qpos[qidx[j]] = out_q[i, j]
             fk_frame(qpos, parent, b_pos, b_R, b_ipos, mass, jnt0, jntn, hinge, jpos, jaxis, qadr, want, xpos,
                      xmat, anchor, out_com[i], out_anc[i])  # fmt: skip
+    if bal[0]:
+        bscr = balance_scratch(bal[4][7])
+        for i in range(T):
+            _balance_one(i, out_q, t, out_heights, out_com, out_anc, out_limited, lower, upper, bal, bscr)
     return rejected
