@@ -39,6 +39,13 @@ Beyond the paper's sketch:
   fast, all twelve leg joints scaled by one factor so the soles keep the relation the ankles set. A jump in the
   skeleton (Kinect losing the legs) or in the correction (a handover, a lengthened leg) otherwise throws the
   robot off its feet; limiting each joint on its own fell far more often (the ankles lag the hips).
+- **Steps the legs cannot level** (``max_step_m``, 10 mm): in double support a lunge or an uneven deep bend
+  puts one foot far above the other; levelling them takes leg-length changes of 50–70 mm that drive a knee to
+  its limit, and the robot fell. Where the feet would differ by more than ``max_step_m`` along the COM's
+  direction, both legs are taken toward the standing pose by the one factor that brings the difference down to
+  it (the step is nearly linear in that factor), the COM and feet recomputed by forward kinematics, then
+  balanced as usual. In physics this halved the remaining falls (MSR Action3D 14 → 7 of 270, UTKinect actions
+  16 → 9 of 199, MSRC-12 3 → 2 of 24) for 0.02–0.26° of fidelity.
 
 No iterations: every step is a few vector products. The per-frame mathematics is compiled
 (:mod:`kinemimic.balance_kernel`); this module holds the settings, the state and the driver.
@@ -74,7 +81,8 @@ class BalanceSettings:
     rather than anywhere over the segment between them (the paper's model, with Fig. 7's correction).
     ``single_max_flex_deg``: single support does not start while the support leg's hip is flexed beyond this (a
     bend, a squat, a lunge to pick something up); 180 turns the check off. ``leg_rate_deg_s``: the fastest any
-    leg joint may move, all leg joints slowed together.
+    leg joint may move, all leg joints slowed together. ``max_step_m``: in double support, the most the feet
+    may differ in height along the COM's direction before both legs are taken toward standing (None: never).
     """
 
     enabled: bool = True
@@ -91,6 +99,7 @@ class BalanceSettings:
     inset_m: float = 0.012
     single_max_flex_deg: float = 15.0
     leg_rate_deg_s: float = 120.0
+    max_step_m: float | None = 0.01
 
 
 @dataclass(frozen=True)
@@ -164,7 +173,9 @@ class Balancer:
             float(s.handover_s), float(s.release_at), float(s.max_support_drop_m), float(s.drop_fade_m_s),
             float(s.inset_m), self.ball_radius_m, bool(s.center_com), float(robot.sole_half_length_m),
             float(robot.sole_half_width_m), float(np.deg2rad(s.single_max_flex_deg)),
-            float(np.deg2rad(s.leg_rate_deg_s)),
+            float(np.deg2rad(s.leg_rate_deg_s)), float(s.max_step_m or 0.0),
+            np.asarray(robot.standing_q, np.float64), robot.fk_params,
+            np.asarray(robot.joint_ids, np.int64)[self._anchor_joints],
         )  # fmt: skip
         assert len(self.params) == len(balance_kernel.PARAMS)
 

@@ -13,6 +13,7 @@ import numpy as np
 from numba import njit
 
 from kinemimic.retarget.kernel import ankles_t, leg_solve_t
+from kinemimic.robot.fk_kernel import fk_frame, fk_scratch
 from kinemimic.vec import add, angle, axpy, cross, dot, norm, scale, sub, unit, v3
 from kinemimic.vec import rotate as vrot
 
@@ -51,18 +52,22 @@ def _set(a, k, v):
 PARAMS = (
     "leg_idx", "leg_w", "leg_lo", "leg_hi", "leg_t0", "leg_s0", "leg_n0", "leg_L", "single_on", "single_off",
     "debounce", "baseline_tau", "handover", "release_at", "max_drop", "drop_fade", "inset_m", "ball_radius",
-    "center_com", "sole_hl", "sole_hw", "single_max_flex", "leg_rate",
+    "center_com", "sole_hl", "sole_hw", "single_max_flex", "leg_rate", "max_step", "standing", "fk", "anc_ids",
 )  # fmt: skip
 
 
 @njit(cache=True)
-def scratch(leg_L):
-    """Per-call scratch for :func:`balance_frame`: the feet ``ank``, hips ``hip``, hip→heel directions ``dhat``
-    (2, 3), the legs' lengths now ``D`` and before ``D0`` (2,), their full lengths ``Lk`` (2,)."""
+def scratch(bp):
+    """Per-call scratch for :func:`balance_frame` (settings ``bp``): the feet ``ank``, hips ``hip``, hip→heel
+    directions ``dhat`` (2, 3), the legs' lengths now ``D`` and before ``D0`` (2,), their full lengths ``Lk``
+    (2,), and the forward kinematics' ``qpos``, ``xpos``, ``xmat``, ``anchor``."""
+    leg_L, fk = bp[7], bp[25]
     Lk = np.empty(2)
     for k in range(2):
         Lk[k] = leg_L[k, 0] + leg_L[k, 1]
-    return np.empty((2, 3)), np.empty((2, 3)), np.empty((2, 3)), np.empty(2), np.empty(2), Lk
+    xpos, xmat, anchor = fk_scratch(fk[0].shape[0], fk[7].shape[0])
+    qpos = fk[11].copy()
+    return np.empty((2, 3)), np.empty((2, 3)), np.empty((2, 3)), np.empty(2), np.empty(2), Lk, qpos, xpos, xmat, anchor
 
 
 @njit(cache=True)
@@ -74,8 +79,8 @@ def balance_frame(q_row, t_i, h_l, h_r, imu_r, imu_p, has_imu, com_row, anc_row,
     (stability, support, V, margin, shortening, alpha, beta, gamma)."""
     (leg_idx, leg_w, leg_lo, leg_hi, leg_t0, leg_s0, leg_n0, leg_L, single_on, single_off, debounce,
      baseline_tau, handover, release_at, max_drop, drop_fade, inset_m, ball_radius, center_com, sole_hl, sole_hw,
-     single_max_flex, leg_rate) = bp  # fmt: skip
-    ank, hip, dhat, D, D0, Lk = scr
+     single_max_flex, leg_rate, max_step, standing, fk, anc_ids) = bp  # fmt: skip
+    ank, hip, dhat, D, D0, Lk, qpos, xpos, xmat, anchor = scr
     drop_last = st[S_DROP_T] if not math.isnan(st[S_DROP_T]) else t_i
     # ---- support phase (the operator's feet heights, baseline, debounce, hysteresis, handover)
     dt = 0.0 if math.isnan(st[S_T]) else max(t_i - st[S_T], 0.0)
@@ -111,6 +116,25 @@ def balance_frame(q_row, t_i, h_l, h_r, imu_r, imu_p, has_imu, com_row, anc_row,
     st[S_WR] += min(max(tr - st[S_WR], -rate), rate)
     wl = st[S_WL]
     wr = st[S_WR]
+
+    # ---- a step the legs could not level in double support (a lunge, a deep uneven bend): both legs taken
+    # toward the standing pose, in one step, until the feet differ by ``max_step`` along the COM's direction
+    if wl == 0.0 and wr == 0.0 and max_step > 0.0:
+        c0 = v3(com_row)
+        mid = scale(add(anc_row[1], anc_row[3]), 0.5)
+        up0 = unit(sub(c0, mid)) if center_com else (0.0, 0.0, 1.0)
+        step_h = abs(dot(sub(anc_row[1], anc_row[3]), up0))
+        if step_h > max_step:
+            f_s = max_step / step_h
+            for k in range(2):
+                for j in range(6):
+                    jj = leg_idx[k][j]
+                    q_row[jj] = standing[jj] + f_s * (q_row[jj] - standing[jj])
+            parent, b_pos, b_R, b_ipos, mass, jnt0, jntn, hinge, jpos, jaxis, qadr, _, qidx = fk
+            for j in range(q_row.shape[0]):
+                qpos[qidx[j]] = q_row[j]
+            fk_frame(qpos, parent, b_pos, b_R, b_ipos, mass, jnt0, jntn, hinge, jpos, jaxis, qadr, anc_ids, xpos,
+                     xmat, anchor, com_row, anc_row)  # fmt: skip
 
     # ---- the feet, their legs' lengths
     c = v3(com_row)
@@ -279,7 +303,7 @@ def balance_frames(q, t, heights, imu, has_imu, com, anc, st, bp, out_stab, out_
                    out_short, out_alpha, out_beta, out_gamma):  # fmt: skip
     """:func:`balance_frame` for each frame: q (T, n) balanced in place, the per-frame results into the
     ``out_`` arrays (T,) (``out_v`` (T, 3))."""
-    scr = scratch(bp[7])
+    scr = scratch(bp)
     for i in range(q.shape[0]):
         stab, sup, v, margin, short, alpha, beta, gamma = balance_frame(
             q[i], t[i], heights[i, 0], heights[i, 1], imu[i, 0], imu[i, 1], has_imu, com[i], anc[i], st, bp, scr

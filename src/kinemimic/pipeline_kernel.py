@@ -139,7 +139,7 @@ def front_frames(P, t, mirror, cfg, state, out, bal):
     parent, b_pos, b_R, b_ipos, mass, jnt0, jntn, hinge, jpos, jaxis, qadr, qpos0, qidx = fk
     qpos = qpos0.copy()
     xpos, xmat, anchor = fk_scratch(parent.shape[0], hinge.shape[0])
-    bscr = balance_scratch(bal[4][7])
+    bscr = balance_scratch(bal[4])
     n = out_q.shape[1]
     pm = np.empty((20, 3))
     ph = np.empty((20, 3))
@@ -211,7 +211,7 @@ def front_frames_parallel(P, t, mirror, cfg, state, out, bal):
             fk_frame(qpos, parent, b_pos, b_R, b_ipos, mass, jnt0, jntn, hinge, jpos, jaxis, qadr, want, xpos,
                      xmat, anchor, out_com[i], out_anc[i])  # fmt: skip
     if bal[0]:
-        bscr = balance_scratch(bal[4][7])
+        bscr = balance_scratch(bal[4])
         for i in range(T):
             _balance_one(i, out_q, t, out_heights, out_com, out_anc, out_limited, lower, upper, bal, bscr)
     return rejected
