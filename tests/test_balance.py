@@ -233,17 +233,17 @@ def test_bend_kick_and_swing_recordings_that_used_to_fall_stand(shared: Path) ->
 
 
 def test_a_step_the_legs_cannot_level_is_scaled_back_and_the_pick_up_stands(shared: Path) -> None:
-    """UTKinect pick-ups (subjects 7 and 8): levelling the lunge's feet takes more than 50 mm of leg-length
-    change and the robot falls; with the legs taken toward standing where the feet differ by more than
-    ``max_step_m`` (10 mm), the change is smaller and it stands."""
+    """UTKinect pick-ups (subjects 5 and 9): levelling the lunge's feet takes leg-length changes of 36–72 mm and
+    the robot falls; with the legs taken toward standing where the feet differ by more than ``max_step_m``
+    (10 mm), the change is a fraction of that and it stands."""
     from kinemimic.sources import load, split_segments
 
-    for name in ("joints_s07_e02.txt", "joints_s08_e01.txt"):
+    for name in ("joints_s05_e01.txt", "joints_s09_e01.txt"):
         pick = next(s for lab, s in split_segments(load(shared / "data" / "utkinect" / name)) if lab == "pickUp")
         off = Pipeline(ROBOT, _settings(True, max_step_m=None)).run(pick)
         on = Pipeline(ROBOT).run(pick)
-        assert off.balance.shortened_m.max() > 0.05
-        assert on.balance.shortened_m.max() < off.balance.shortened_m.max()
+        assert off.balance.shortened_m.max() > 0.03
+        assert on.balance.shortened_m.max() < 0.5 * off.balance.shortened_m.max()
         assert simulate_motion(off.motion, ROBOT, seed=0).fell, name
         rep = simulate_motion(on.motion, ROBOT, seed=0)
         assert not rep.fell, (name, rep.summary())

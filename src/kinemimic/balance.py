@@ -32,9 +32,11 @@ Beyond the paper's sketch:
   (Kinect's ankles jump when the operator bends), and short lifts (steps, kicks) that end before the weight
   has moved. So single support starts only with the support leg's hip nearly straight (``single_max_flex_deg``:
   a flexed support hip is a bend, a crouch or a lunge), after a lift held ``debounce_s`` (0.5 s),
-  and the weight moves over ``handover_s`` (1.0 s). A faster handover fell more, not less (0.4 s: 66 of 270
+  and the weight moves over ``handover_s`` (0.8 s). A faster handover fell more, not less (0.4 s: 66 of 270
   MSR Action3D recordings against 42 at 0.8 s): the smooth shift's peak COM acceleration, 6·d/T², moves the
   ZMP by h/g·a, about 7 mm at 0.8 s for d ≈ 35 mm, h ≈ 0.2 m, but 27 mm at 0.4 s, nearly the sole's half width.
+  1.0 s gave the same falls on the recordings within one file, but the built-in choreography's kick fell with
+  it (the kick ends before the slower shift has finished); 0.8 s keeps it standing.
 - **Leg rate limit** (``leg_rate_deg_s``, 120°/s, half the servos' speed): the balanced legs move at most that
   fast, all twelve leg joints scaled by one factor so the soles keep the relation the ankles set. A jump in the
   skeleton (Kinect losing the legs) or in the correction (a handover, a lengthened leg) otherwise throws the
@@ -44,8 +46,8 @@ Beyond the paper's sketch:
   its limit, and the robot fell. Where the feet would differ by more than ``max_step_m`` along the COM's
   direction, both legs are taken toward the standing pose by the one factor that brings the difference down to
   it (the step is nearly linear in that factor), the COM and feet recomputed by forward kinematics, then
-  balanced as usual. In physics this halved the remaining falls (MSR Action3D 14 → 7 of 270, UTKinect actions
-  16 → 9 of 199, MSRC-12 3 → 2 of 24) for 0.02–0.26° of fidelity.
+  balanced as usual. In physics this halved the remaining falls (in the settings sweep, MSR Action3D 14 → 7 of
+  270, UTKinect actions 16 → 9 of 199, MSRC-12 3 → 2 of 24) for 0.02–0.26° of fidelity.
 
 No iterations: every step is a few vector products. The per-frame mathematics is compiled
 (:mod:`kinemimic.balance_kernel`); this module holds the settings, the state and the driver.
@@ -91,7 +93,7 @@ class BalanceSettings:
     single_off_m: float = 0.035
     debounce_s: float = 0.5
     baseline_tau_s: float = 3.0
-    handover_s: float = 1.0
+    handover_s: float = 0.8
     release_at: float = 0.85
     max_support_drop_m: float = 0.03
     drop_fade_m_s: float = 0.03
