@@ -143,8 +143,9 @@ def main(argv: list[str] | None = None) -> int:
             ds, "falls", sum(x["fell"] for x in r), "/", len(r), "fid", round(float(np.mean([x["fid"] for x in r])), 2)
         )
     if args.json:
-        with open(args.json, "w") as fh:
-            json.dump(rows, fh, indent=1)
+        from kinemimic.atomic import write_json
+
+        write_json(args.json, rows)
     return 0
 
 

@@ -94,8 +94,9 @@ def main(argv: list[str] | None = None) -> int:
         )
     print(f"\n{time.perf_counter() - t0:.0f} s")
     if args.json:
-        with open(args.json, "w") as fh:
-            json.dump(rows, fh, indent=1)
+        from kinemimic.atomic import write_json
+
+        write_json(args.json, rows)
     return 0
 
 

@@ -299,22 +299,30 @@ def balance_frame(q_row, t_i, h_l, h_r, imu_r, imu_p, has_imu, com_row, anc_row,
 
 
 @njit(cache=True)
+def store(outs, i, res):
+    """Frame i's results ``res`` (as :func:`balance_frame` returns them) into ``outs``: stability, support (T,),
+    V (T, 3), margin, shortening, alpha, beta, gamma (T,)."""
+    stab, sup, v, margin, short, alpha, beta, gamma = res
+    outs[0][i] = stab
+    outs[1][i] = sup
+    for k in range(3):
+        outs[2][i, k] = v[k]
+    outs[3][i] = margin
+    outs[4][i] = short
+    outs[5][i] = alpha
+    outs[6][i] = beta
+    outs[7][i] = gamma
+
+
+@njit(cache=True)
 def balance_frames(q, t, heights, imu, has_imu, com, anc, st, bp, out_stab, out_support, out_v, out_margin,
                    out_short, out_alpha, out_beta, out_gamma):  # fmt: skip
     """:func:`balance_frame` for each frame: q (T, n) balanced in place, the per-frame results into the
     ``out_`` arrays (T,) (``out_v`` (T, 3))."""
     scr = scratch(bp)
+    outs = (out_stab, out_support, out_v, out_margin, out_short, out_alpha, out_beta, out_gamma)
     for i in range(q.shape[0]):
-        stab, sup, v, margin, short, alpha, beta, gamma = balance_frame(
+        res = balance_frame(
             q[i], t[i], heights[i, 0], heights[i, 1], imu[i, 0], imu[i, 1], has_imu, com[i], anc[i], st, bp, scr
         )
-        out_stab[i] = stab
-        out_support[i] = sup
-        out_v[i, 0] = v[0]
-        out_v[i, 1] = v[1]
-        out_v[i, 2] = v[2]
-        out_margin[i] = margin
-        out_short[i] = short
-        out_alpha[i] = alpha
-        out_beta[i] = beta
-        out_gamma[i] = gamma
+        store(outs, i, res)

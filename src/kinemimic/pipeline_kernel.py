@@ -12,7 +12,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from kinemimic.balance_kernel import balance_frame
+from kinemimic.balance_kernel import balance_frame, store
 from kinemimic.balance_kernel import scratch as balance_scratch
 from kinemimic.filters import average_frame, gate_frame, velocity_frame
 from kinemimic.retarget.kernel import retarget_parts, select_branches
@@ -63,24 +63,15 @@ def _balance_one(i, q, t, heights, com, anc, limited, lower, upper, bal, scr):
     """Frame i through the balance stage (§5), then the limits (eq. 1) and the calibration offsets (§6.1):
     the balanced pose and the command into ``bal``'s outputs."""
     _, imu, has_imu, st, bp, cal, bout = bal
-    out_q, out_cmd, out_stab, out_sup, out_v, out_margin, out_short, out_alpha, out_beta, out_gamma = bout
+    out_q, out_cmd = bout[0], bout[1]
     row = out_q[i]
     n = row.shape[0]
     for j in range(n):
         row[j] = q[i, j]
-    stab, sup, v, margin, short, alpha, beta, gamma = balance_frame(
+    res = balance_frame(
         row, t[i], heights[i, 0], heights[i, 1], imu[i, 0], imu[i, 1], has_imu, com[i], anc[i], st, bp, scr
     )
-    out_stab[i] = stab
-    out_sup[i] = sup
-    out_v[i, 0] = v[0]
-    out_v[i, 1] = v[1]
-    out_v[i, 2] = v[2]
-    out_margin[i] = margin
-    out_short[i] = short
-    out_alpha[i] = alpha
-    out_beta[i] = beta
-    out_gamma[i] = gamma
+    store(bout[2:], i, res)
     for j in range(n):
         x = min(max(row[j], lower[j]), upper[j])
         if x != row[j]:
