@@ -1,7 +1,8 @@
 """Configuration correction (paper §4.4): outlier gate, moving average, joint limits, velocity limit.
 
 Each filter has a streaming form (``step``, one frame, state kept) and a batch form (``run``, a whole sequence)
-that give the same result. Vectorised over joints; the recursive parts loop over frames only.
+that give the same result: both loop a compiled per-frame function (``gate_frame``, ``average_frame``,
+``velocity_frame``, which the fused pipeline kernel calls too) over the frames, the state in arrays.
 
 - :class:`OutlierGate` works on the skeleton: a joint that jumps faster than a person can move (the paper
   notes such Kinect errors can throw the robot over) is held at its last accepted position; a jump that
