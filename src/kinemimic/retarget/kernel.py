@@ -4,8 +4,7 @@
 :class:`~kinemimic.retarget.solver.Retargeter` packs the robot's rest geometry into a tuple of arrays
 (:data:`PARAMS`) and calls :func:`solve_frames`.
 
-Vectors are tuples (:mod:`kinemimic.vec`), so a frame allocates nothing. The array-returning helpers
-(``_dot`` … ``rotate``, ``leg_solve``, ``ankles_for_up`` with an ``out`` array) serve callers that work on arrays.
+Vectors are tuples (:mod:`kinemimic.vec`), so a frame allocates nothing.
 """
 
 from __future__ import annotations
@@ -29,48 +28,6 @@ _SING_LO, _SING_HI = math.sin(math.radians(6.0)), math.sin(math.radians(25.0))
 _BEND_LO, _BEND_HI = math.sin(math.radians(8.0)), math.sin(math.radians(30.0))
 _PLANE_MARGIN = math.radians(2.0)
 _STRAIGHT_LO, _STRAIGHT_HI = math.sin(math.radians(4.0)), math.sin(math.radians(15.0))
-
-
-@njit(cache=True, inline="always")
-def _dot(a, b):
-    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-
-
-@njit(cache=True, inline="always")
-def _cross(a, b):
-    out = np.empty(3)
-    out[0] = a[1] * b[2] - a[2] * b[1]
-    out[1] = a[2] * b[0] - a[0] * b[2]
-    out[2] = a[0] * b[1] - a[1] * b[0]
-    return out
-
-
-@njit(cache=True, inline="always")
-def _norm(a):
-    return math.sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2])
-
-
-@njit(cache=True, inline="always")
-def _unit(a):
-    n = max(_norm(a), 1e-12)
-    out = np.empty(3)
-    out[0] = a[0] / n
-    out[1] = a[1] / n
-    out[2] = a[2] / n
-    return out
-
-
-@njit(cache=True)
-def rotate(w, theta, v):
-    """v rotated by theta about unit axis w (Rodrigues)."""
-    c = math.cos(theta)
-    s = math.sin(theta)
-    wv = _dot(w, v)
-    x = _cross(w, v)
-    out = np.empty(3)
-    for i in range(3):
-        out[i] = v[i] * c + x[i] * s + w[i] * wv * (1.0 - c)
-    return out
 
 
 # ------------------------------------------------------------------------------------------- subproblems
@@ -167,16 +124,6 @@ def leg_solve_t(w, lo, hi, t0, s0, n0, L1, L2, d, n, frac):
 
 
 @njit(cache=True)
-def leg_solve(w, lo, hi, t0, s0, n0, L1, L2, d, n, frac, out):
-    """:func:`leg_solve_t` into out[0:4]."""
-    y, r, p, k = leg_solve_t(w, lo, hi, t0, s0, n0, L1, L2, d, n, frac)
-    out[0] = y
-    out[1] = r
-    out[2] = p
-    out[3] = k
-
-
-@njit(cache=True)
 def ankles_t(w, lo, hi, yaw, roll, pitch, knee, up):
     """Ankle (pitch, roll) making the sole's normal (rest: +z) point along ``up`` given the hip's yaw, roll,
     pitch and the knee."""
@@ -186,14 +133,6 @@ def ankles_t(w, lo, hi, yaw, roll, pitch, knee, up):
     v = vrot(w[2], -pitch, v)
     v = vrot(w[3], -knee, v)
     return pick2(sp2(v3(w[4]), v3(w[5]), (0.0, 0.0, 1.0), v), lo[4], hi[4], lo[5], hi[5])
-
-
-@njit(cache=True)
-def ankles_for_up(w, lo, hi, leg4, up, out):
-    """:func:`ankles_t` for hip yaw, roll, pitch, knee ``leg4`` into out[0:2]."""
-    a, b = ankles_t(w, lo, hi, leg4[0], leg4[1], leg4[2], leg4[3], up)
-    out[0] = a
-    out[1] = b
 
 
 @njit(cache=True)
