@@ -162,6 +162,8 @@ class Balancer:
         self._anchor_joints = np.array(
             [self.legs["l"].idx[2], self.legs["l"].idx[4], self.legs["r"].idx[2], self.legs["r"].idx[4]]
         )
+        #: the same anchors as the model's joint ids, for the compiled forward kinematics
+        self.anchor_ids = np.asarray(robot.joint_ids, np.int64)[self._anchor_joints]
         com0 = robot.com(robot.standing_q)
         sole = robot.rest.site["l_sole"]
         self.com_height_m = float(com0[2] - sole[2])
@@ -176,8 +178,7 @@ class Balancer:
             float(s.inset_m), self.ball_radius_m, bool(s.center_com), float(robot.sole_half_length_m),
             float(robot.sole_half_width_m), float(np.deg2rad(s.single_max_flex_deg)),
             float(np.deg2rad(s.leg_rate_deg_s)), float(s.max_step_m or 0.0),
-            np.asarray(robot.standing_q, np.float64), robot.fk_params,
-            np.asarray(robot.joint_ids, np.int64)[self._anchor_joints],
+            np.asarray(robot.standing_q, np.float64), robot.fk_params, self.anchor_ids,
         )  # fmt: skip
         assert len(self.params) == len(balance_kernel.PARAMS)
 

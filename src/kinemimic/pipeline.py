@@ -72,7 +72,7 @@ class Pipeline:
         self.retargeter = Retargeter(robot, self.settings.retarget)
         self.balancer = Balancer(robot, self.retargeter, self.settings.balance)
         # the model joints whose anchors the balance stage needs (hip and ankle pitch, both sides)
-        self._want = np.asarray(robot.joint_ids, np.int64)[np.asarray(self.balancer._anchor_joints, np.int64)]
+        self._want = self.balancer.anchor_ids
         cal = np.zeros(robot.n)
         for name, off in self.settings.calibration_rad.items():
             if name not in robot.joint_names:
