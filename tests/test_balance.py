@@ -219,11 +219,14 @@ def test_the_legs_move_no_faster_than_the_rate_limit_and_together() -> None:
 @pytest.mark.slow
 def test_bend_kick_and_swing_recordings_that_used_to_fall_stand(shared: Path) -> None:
     """MSR Action3D bend (a13), forward kick (a14) and tennis swing (a17) of subjects 1 and 3: with the earlier
-    single-leg timing (0.15 s debounce, 0.8 s handover, from any stance) and no leg rate limit the robot fell
-    on each in physics; with the defaults it stands."""
+    single-leg timing (0.15 s debounce, 0.8 s handover, from any stance), no leg rate limit and free feet the
+    robot fell on each in physics; with the defaults it stands."""
     from kinemimic.sources import load
 
-    earlier = {"debounce_s": 0.15, "handover_s": 0.8, "single_max_flex_deg": 180.0, "leg_rate_deg_s": 1e9}
+    earlier = {
+        "debounce_s": 0.15, "handover_s": 0.8, "single_max_flex_deg": 180.0, "leg_rate_deg_s": 1e9,
+        "stance_rate_m_s": None,
+    }  # fmt: skip
     for name in ("a13_s03_e01", "a14_s01_e01", "a17_s03_e03"):
         seq = load(shared / "data" / "msr-action3d" / f"{name}_skeleton3D.txt")
         now = simulate_motion(Pipeline(ROBOT).run(seq).motion, ROBOT, seed=0)
@@ -235,15 +238,17 @@ def test_bend_kick_and_swing_recordings_that_used_to_fall_stand(shared: Path) ->
 def test_a_step_the_legs_cannot_level_is_scaled_back_and_the_pick_up_stands(shared: Path) -> None:
     """UTKinect pick-ups (subjects 5 and 9): levelling the lunge's feet takes leg-length changes of 36–72 mm and
     the robot falls; with the legs taken toward standing where the feet differ by more than ``max_step_m``
-    (10 mm), the change is a fraction of that and it stands."""
+    (10 mm), the change is a fraction of that and it stands. (Both with the feet free to follow the imitation;
+    under the defaults, planted feet as well, it stands too.)"""
     from kinemimic.sources import load, split_segments
 
     for name in ("joints_s05_e01.txt", "joints_s09_e01.txt"):
         pick = next(s for lab, s in split_segments(load(shared / "data" / "utkinect" / name)) if lab == "pickUp")
-        off = Pipeline(ROBOT, _settings(True, max_step_m=None)).run(pick)
-        on = Pipeline(ROBOT).run(pick)
+        off = Pipeline(ROBOT, _settings(True, max_step_m=None, stance_rate_m_s=None)).run(pick)
+        on = Pipeline(ROBOT, _settings(True, stance_rate_m_s=None)).run(pick)
         assert off.balance.shortened_m.max() > 0.03
         assert on.balance.shortened_m.max() < 0.5 * off.balance.shortened_m.max()
         assert simulate_motion(off.motion, ROBOT, seed=0).fell, name
-        rep = simulate_motion(on.motion, ROBOT, seed=0)
-        assert not rep.fell, (name, rep.summary())
+        for res in (on, Pipeline(ROBOT).run(pick)):
+            rep = simulate_motion(res.motion, ROBOT, seed=0)
+            assert not rep.fell, (name, rep.summary())

@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from kinemimic.balance import BalanceSettings
 from kinemimic.pipeline import Pipeline, PipelineSettings
 from kinemimic.robot import RobotModel
 
@@ -36,10 +38,12 @@ def test_parallel_batch_equals_sequential_batch_and_streaming(shared: Path, mode
 
 
 def test_front_kernel_com_is_the_models(shared: Path) -> None:
-    """The COM the fused kernel computes per frame is the model's (eq. 2), at the filtered pose."""
+    """The COM the fused kernel computes per frame is the model's (eq. 2), at the filtered pose (the balance
+    stage's own leg changes off, which recompute it for the changed pose)."""
     from kinemimic.sources import load
 
     robot = RobotModel.load("op3")
-    res = Pipeline(robot).run(load(shared / "data" / "msrc12" / "P3_1_9A_p13.csv").slice(0, 200))
+    bal = BalanceSettings(max_step_m=None, stance_rate_m_s=None)
+    res = Pipeline(robot, replace(PipelineSettings(), balance=bal)).run(load(shared / "data" / "msrc12" / "P3_1_9A_p13.csv").slice(0, 200))
     com = np.array([robot.com(q) for q in res.q_unbalanced[::20]])
     assert np.abs(com - res.balance.com[::20]).max() < 1e-9

@@ -49,6 +49,17 @@ Beyond the paper's sketch:
   balanced as usual. In physics this halved the remaining falls (in the settings sweep, MSR Action3D 14 → 7 of
   270, UTKinect actions 16 → 9 of 199, MSRC-12 3 → 2 of 24) for 0.02–0.26° of fidelity.
 
+- **Planted feet** (``stance_rate_m_s``, 10 mm/s; ``stance_yaw_rate_deg_s``, 5°/s): while both feet bear
+  weight they cannot move against each other, yet the imitation moves them — an operator walking or turning
+  shuffles the feet tens of millimetres and tens of degrees in half a second, and the yaw of a nearly straight
+  Kinect leg is barely observed at all. A rigid robot on two planted feet then pitches over its heels although
+  the model's COM stays centred. So in double support (and during a handover, until the swing foot is
+  released) the left ankle's place from the right one across the ground plane, and the feet's relative yaw,
+  follow the imitation at most that fast; the held-back part is split between the legs, half each, in
+  opposite directions (the pelvis moves over the planted feet instead), and both legs are solved again in
+  closed form for their new hip→ankle lines, the COM recomputed by forward kinematics. A released swing foot
+  goes where the operator's goes, and where it lands is the new stance.
+
 No iterations: every step is a few vector products. The per-frame mathematics is compiled
 (:mod:`kinemimic.balance_kernel`); this module holds the settings, the state and the driver.
 """
@@ -85,6 +96,8 @@ class BalanceSettings:
     bend, a squat, a lunge to pick something up); 180 turns the check off. ``leg_rate_deg_s``: the fastest any
     leg joint may move, all leg joints slowed together. ``max_step_m``: in double support, the most the feet
     may differ in height along the COM's direction before both legs are taken toward standing (None: never).
+    ``stance_rate_m_s`` / ``stance_yaw_rate_deg_s``: how fast the feet's placement and relative yaw may follow
+    the imitation while both bear weight (None: freely).
     """
 
     enabled: bool = True
@@ -102,6 +115,8 @@ class BalanceSettings:
     single_max_flex_deg: float = 15.0
     leg_rate_deg_s: float = 120.0
     max_step_m: float | None = 0.01
+    stance_rate_m_s: float | None = 0.01
+    stance_yaw_rate_deg_s: float | None = 5.0
 
 
 @dataclass(frozen=True)
@@ -179,6 +194,8 @@ class Balancer:
             float(robot.sole_half_width_m), float(np.deg2rad(s.single_max_flex_deg)),
             float(np.deg2rad(s.leg_rate_deg_s)), float(s.max_step_m or 0.0),
             np.asarray(robot.standing_q, np.float64), robot.fk_params, self.anchor_ids,
+            float(s.stance_rate_m_s or 0.0),
+            float(np.deg2rad(s.stance_yaw_rate_deg_s)) if s.stance_yaw_rate_deg_s is not None else 1e9,
         )  # fmt: skip
         assert len(self.params) == len(balance_kernel.PARAMS)
 

@@ -14,15 +14,18 @@ from numba import njit
 
 from kinemimic.retarget.kernel import ankles_t, leg_solve_t
 from kinemimic.robot.fk_kernel import fk_frame, fk_scratch
-from kinemimic.vec import add, angle, axpy, cross, dot, norm, scale, sub, unit, v3
+from kinemimic.vec import add, angle, axpy, cross, dot, norm, reject, scale, sub, unit, v3
 from kinemimic.vec import rotate as vrot
 
 # state vector layout: the support phase, the handover weights (left, right), the last frame's time, the
 # support detection's baseline, wanted phase and pending time, the support legs' drops and when they were last
-# updated, then the last commanded leg joints (left leg's six, right leg's six; NaN before the first frame)
+# updated, then the last commanded leg joints (left leg's six, right leg's six; NaN before the first frame), then
+# the planted stance: the left ankle from the right one across the ground plane (two coordinates) and the feet's
+# relative yaw (NaN: none yet)
 S_SUPPORT, S_WL, S_WR, S_T, S_BASE, S_WANT, S_PEND, S_DROP_L, S_DROP_R, S_DROP_T = range(10)
 S_QPREV = 10
-STATE_SIZE = 22
+S_STANCE = 22
+STATE_SIZE = 25
 DOUBLE, LEFT, RIGHT = 0, 1, 2
 STABLE, LIMIT, CORRECTED = 0, 1, 2
 
@@ -53,6 +56,7 @@ PARAMS = (
     "leg_idx", "leg_w", "leg_lo", "leg_hi", "leg_t0", "leg_s0", "leg_n0", "leg_L", "single_on", "single_off",
     "debounce", "baseline_tau", "handover", "release_at", "max_drop", "drop_fade", "inset_m", "ball_radius",
     "center_com", "sole_hl", "sole_hw", "single_max_flex", "leg_rate", "max_step", "standing", "fk", "anc_ids",
+    "stance_rate", "stance_yaw_rate",
 )  # fmt: skip
 
 
@@ -71,6 +75,97 @@ def scratch(bp):
 
 
 @njit(cache=True)
+def _fk(q_row, bp, scr, com_row, anc_row):
+    """The COM and the anchors of pose ``q_row`` by forward kinematics, into ``com_row`` and ``anc_row``."""
+    fk, anc_ids = bp[25], bp[26]
+    qpos, xpos, xmat, anchor = scr[6], scr[7], scr[8], scr[9]
+    parent, b_pos, b_R, b_ipos, mass, jnt0, jntn, hinge, jpos, jaxis, qadr, _, qidx = fk
+    for j in range(q_row.shape[0]):
+        qpos[qidx[j]] = q_row[j]
+    fk_frame(qpos, parent, b_pos, b_R, b_ipos, mass, jnt0, jntn, hinge, jpos, jaxis, qadr, anc_ids, xpos, xmat,
+             anchor, com_row, anc_row)  # fmt: skip
+
+
+@njit(cache=True)
+def _plant_yaw(q_row, dt, released, st, bp):
+    """Hold the feet's relative yaw (the hip yaws' difference, signed by their axes) to at most
+    ``stance_yaw_rate`` rad/s of change unless the swing foot is ``released``; the held-back part is taken off
+    both hip yaws, half each (the pelvis turns over the planted feet instead). Returns True when the legs
+    changed."""
+    leg_idx, leg_w, leg_lo, leg_hi, yaw_rate = bp[0], bp[1], bp[2], bp[3], bp[28]
+    il, ir = leg_idx[0][0], leg_idx[1][0]
+    sl = 1.0 if leg_w[0, 0, 2] >= 0 else -1.0
+    sr = 1.0 if leg_w[1, 0, 2] >= 0 else -1.0
+    psi = sl * q_row[il] - sr * q_row[ir]
+    if released or math.isnan(st[S_STANCE + 2]):
+        st[S_STANCE + 2] = psi
+        return False
+    lim = yaw_rate * dt
+    d = psi - st[S_STANCE + 2]
+    kept = min(max(d, -lim), lim)
+    st[S_STANCE + 2] += kept
+    back = d - kept
+    if abs(back) < 1e-4:
+        return False
+    # half each; what one hip's limit refuses, the other takes
+    psi_new = st[S_STANCE + 2]
+    q_row[il] = min(max(q_row[il] - sl * 0.5 * back, leg_lo[0, 0]), leg_hi[0, 0])
+    q_row[ir] = min(max(sr * (sl * q_row[il] - psi_new), leg_lo[1, 0]), leg_hi[1, 0])
+    q_row[il] = min(max(sl * (psi_new + sr * q_row[ir]), leg_lo[0, 0]), leg_hi[0, 0])
+    return True
+
+
+@njit(cache=True)
+def _plant(q_row, dt, released, com_row, anc_row, st, bp):
+    """Hold the stance: the left ankle's place from the right one across the ground plane (normal: from the
+    feet's midpoint to the COM; axes: the feet's mean heading) moves at most ``stance_rate`` m/s toward the imitated one, unless the swing
+    foot is ``released``. When it is held back, both ankles are moved by half the difference each, in opposite
+    directions, and both legs solved again in closed form for their new hip→ankle lines (§4.3). Returns True
+    when the legs changed."""
+    leg_idx, leg_w, leg_lo, leg_hi, leg_t0, leg_s0, leg_n0, leg_L = bp[0], bp[1], bp[2], bp[3], bp[4], bp[5], bp[6], bp[7]
+    stance_rate, center_com = bp[27], bp[18]
+    a_l = v3(anc_row[1])
+    a_r = v3(anc_row[3])
+    g = unit(sub(v3(com_row), scale(add(a_l, a_r), 0.5))) if center_com else (0.0, 0.0, 1.0)
+    heading = add(vrot(leg_w[0, 0], q_row[leg_idx[0][0]], (1.0, 0.0, 0.0)),
+                  vrot(leg_w[1, 0], q_row[leg_idx[1][0]], (1.0, 0.0, 0.0)))  # fmt: skip
+    e1 = unit(reject(heading, g))
+    e2 = cross(g, e1)
+    s = sub(a_l, a_r)
+    s1, s2 = dot(s, e1), dot(s, e2)
+    if released or math.isnan(st[S_STANCE]):
+        st[S_STANCE] = s1
+        st[S_STANCE + 1] = s2
+        return False
+    d1, d2 = s1 - st[S_STANCE], s2 - st[S_STANCE + 1]
+    step = math.sqrt(d1 * d1 + d2 * d2)
+    lim = stance_rate * dt
+    f = lim / step if step > lim else 1.0
+    st[S_STANCE] += f * d1
+    st[S_STANCE + 1] += f * d2
+    if step - lim < 1e-4:
+        return False
+    # the part of the imitated change that is held back, half on each ankle
+    back = scale(add(scale(e1, d1), scale(e2, d2)), 0.5 * (1.0 - f))
+    for k in range(2):
+        idx = leg_idx[k]
+        hip = v3(anc_row[2 * k])
+        ank = sub(v3(anc_row[2 * k + 1]), back) if k == 0 else add(v3(anc_row[2 * k + 1]), back)
+        dv = sub(ank, hip)
+        dh = unit(dv)
+        Lk = leg_L[k, 0] + leg_L[k, 1]
+        n = vrot(leg_w[k, 0], q_row[idx[0]], vrot(leg_w[k, 1], q_row[idx[1]], leg_n0[k]))
+        n = unit(reject(n, dh))
+        y, r, pitch, knee = leg_solve_t(leg_w[k], leg_lo[k], leg_hi[k], leg_t0[k], leg_s0[k], leg_n0[k],
+                                        leg_L[k, 0], leg_L[k, 1], dh, n, min(norm(dv) / Lk, 1.0))  # fmt: skip
+        q_row[idx[0]] = min(max(y, leg_lo[k, 0]), leg_hi[k, 0])
+        q_row[idx[1]] = min(max(r, leg_lo[k, 1]), leg_hi[k, 1])
+        q_row[idx[2]] = min(max(pitch, leg_lo[k, 2]), leg_hi[k, 2])
+        q_row[idx[3]] = min(max(knee, leg_lo[k, 3]), leg_hi[k, 3])
+    return True
+
+
+@njit(cache=True)
 def balance_frame(q_row, t_i, h_l, h_r, imu_r, imu_p, has_imu, com_row, anc_row, st, bp, scr):
     """One frame of the balance stage: ``q_row`` (n,) balanced in place at time ``t_i``; ``h_l``, ``h_r`` the
     operator's ankle heights, ``imu_r``, ``imu_p`` the measured inclination (used when ``has_imu``),
@@ -79,7 +174,7 @@ def balance_frame(q_row, t_i, h_l, h_r, imu_r, imu_p, has_imu, com_row, anc_row,
     (stability, support, V, margin, shortening, alpha, beta, gamma)."""
     (leg_idx, leg_w, leg_lo, leg_hi, leg_t0, leg_s0, leg_n0, leg_L, single_on, single_off, debounce,
      baseline_tau, handover, release_at, max_drop, drop_fade, inset_m, ball_radius, center_com, sole_hl, sole_hw,
-     single_max_flex, leg_rate, max_step, standing, fk, anc_ids) = bp  # fmt: skip
+     single_max_flex, leg_rate, max_step, standing, fk, anc_ids, stance_rate, _) = bp  # fmt: skip
     ank, hip, dhat, D, D0, Lk, qpos, xpos, xmat, anchor = scr
     drop_last = st[S_DROP_T] if not math.isnan(st[S_DROP_T]) else t_i
     # ---- support phase (the operator's feet heights, baseline, debounce, hysteresis, handover)
@@ -104,10 +199,11 @@ def balance_frame(q_row, t_i, h_l, h_r, imu_r, imu_p, has_imu, com_row, anc_row,
         st[S_WANT] = want
         if want != DOUBLE and st[S_PEND] >= debounce:
             sup = want
-    elif sup == RIGHT and d < single_off:
+    elif (sup == RIGHT and d < single_off) or (sup == LEFT and d > -single_off):
+        # back on both feet: the next lift must again be held ``debounce`` before single support
         sup = DOUBLE
-    elif sup == LEFT and d > -single_off:
-        sup = DOUBLE
+        st[S_WANT] = DOUBLE
+        st[S_PEND] = 0.0
     st[S_SUPPORT] = sup
     rate = dt / max(handover, 1e-6)
     tl = 1.0 if sup == LEFT else 0.0
@@ -130,11 +226,17 @@ def balance_frame(q_row, t_i, h_l, h_r, imu_r, imu_p, has_imu, com_row, anc_row,
                 for j in range(6):
                     jj = leg_idx[k][j]
                     q_row[jj] = standing[jj] + f_s * (q_row[jj] - standing[jj])
-            parent, b_pos, b_R, b_ipos, mass, jnt0, jntn, hinge, jpos, jaxis, qadr, _, qidx = fk
-            for j in range(q_row.shape[0]):
-                qpos[qidx[j]] = q_row[j]
-            fk_frame(qpos, parent, b_pos, b_R, b_ipos, mass, jnt0, jntn, hinge, jpos, jaxis, qadr, anc_ids, xpos,
-                     xmat, anchor, com_row, anc_row)  # fmt: skip
+            _fk(q_row, bp, scr, com_row, anc_row)
+
+    # ---- the planted stance: while both feet bear weight they cannot move against each other across the
+    # ground (friction holds them; pushing them apart tips the robot), so the ankles' placement relative to
+    # each other follows the imitation at most ``stance_rate`` m/s; a released swing foot moves freely
+    if stance_rate > 0.0:
+        released = max(wl, wr) >= release_at
+        if _plant_yaw(q_row, dt, released, st, bp):
+            _fk(q_row, bp, scr, com_row, anc_row)
+        if _plant(q_row, dt, released, com_row, anc_row, st, bp):
+            _fk(q_row, bp, scr, com_row, anc_row)
 
     # ---- the feet, their legs' lengths
     c = v3(com_row)
