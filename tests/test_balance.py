@@ -252,3 +252,82 @@ def test_a_step_the_legs_cannot_level_is_scaled_back_and_the_pick_up_stands(shar
         for res in (on, Pipeline(ROBOT).run(pick)):
             rep = simulate_motion(res.motion, ROBOT, seed=0)
             assert not rep.fell, (name, rep.summary())
+
+
+def _soles_misfit(q: np.ndarray) -> np.ndarray:
+    """Per frame, how far (m) the right sole's corners lie off the left sole's plane, at most."""
+    hl, hw = ROBOT.sole_half_length_m, ROBOT.sole_half_width_m
+    out = np.empty(len(q))
+    for i, qi in enumerate(q):
+        d = ROBOT.kinematics(qi)
+        ls, rs = ROBOT.sites["l_sole"], ROBOT.sites["r_sole"]
+        n = d.site_xmat[ls].reshape(3, 3)[:, 2]
+        Rr = d.site_xmat[rs].reshape(3, 3)
+        corners = d.site_xpos[rs] + np.array([[sx * hl, sy * hw, 0.0] for sx in (-1, 1) for sy in (-1, 1)]) @ Rr.T
+        out[i] = np.abs((corners - d.site_xpos[ls]) @ n).max()
+    return out
+
+
+@pytest.mark.slow
+def test_feet_stay_level_while_the_weight_comes_back_from_one_leg(shared: Path) -> None:
+    """UTKinect s07 walks: after each spell on one leg the weight returns over ``handover_s`` while the support
+    leg's drop fades out. The drop used to outlast what the swing foot needed and push it below the support's
+    sole (14 mm: the robot stood on one foot with the model's COM between them, and fell). Now both soles lie
+    in one plane from when the swing foot is down until the handover ends (leg rate limit off: its joint blend
+    is not level)."""
+    from kinemimic.sources import load
+
+    seq = load(shared / "data" / "utkinect" / "joints_s07_e01.txt")
+    res = Pipeline(ROBOT, _settings(True, leg_rate_deg_s=1e9)).run(seq)
+    sup = res.balance.support
+    assert (sup != 0).sum() > 20  # it does stand on one leg at times
+    double = np.where(sup == 0)[0]
+    after = double[np.isin(double - 1, np.where(sup != 0)[0])]  # the first double-support frames after single
+    assert len(after) >= 2
+    # from when the weight is back below ``release_at`` (the swing foot down) to when the handover is over
+    t = res.motion.t
+    s = BalanceSettings()
+    lo = (1.0 - s.release_at) * s.handover_s
+    window = np.concatenate([np.where((t >= t[i] + lo) & (t <= t[i] + s.handover_s))[0] for i in after])
+    window = np.unique(window[sup[window] == 0])
+    assert len(window) > 10
+    assert _soles_misfit(res.motion.q[window]).max() < 1.5e-3
+
+
+@pytest.mark.slow
+def test_planted_feet_shuffle_far_less_than_the_imitation(shared: Path) -> None:
+    """UTKinect s07 walks and turns. With the feet free to follow the imitation, in double support the
+    ankles' distance across the ground changes at 0.16 m/s (95th percentile) and the feet's relative yaw
+    turns thousands of degrees in all; planted feet (the defaults) change their distance at about
+    ``stance_rate_m_s`` and turn a small fraction of that. (Not exactly the rates: the leg re-solve and the
+    joint limits let some through, and the ground's normal moves with V.)"""
+    from kinemimic.sources import load
+
+    seq = load(shared / "data" / "utkinect" / "joints_s07_e01.txt")
+    s = BalanceSettings()
+    rt = Pipeline(ROBOT).retargeter
+    yl, yr = rt.legs["l"].idx[0], rt.legs["r"].idx[0]
+    sgn = [np.sign(rt.legs[k].w[0][2]) for k in ("l", "r")]
+
+    def shuffle(res) -> tuple[np.ndarray, float, float]:  # type: ignore[no-untyped-def]
+        """Rates (m/s) of the across distance, its path (m) and the relative yaw's path (rad), in double
+        support with no handover for the last second."""
+        q, t, sup = res.motion.q, res.motion.t, res.balance.support
+        _, anc = ROBOT.com_and_anchors(q, np.array([ROBOT.roles["l_ankle_pitch"], ROBOT.roles["r_ankle_pitch"]]))
+        d = anc[:, 0] - anc[:, 1]
+        v = res.balance.v
+        across = np.linalg.norm(d - v * np.sum(d * v, axis=1)[:, None], axis=1)
+        psi = sgn[0] * q[:, yl] - sgn[1] * q[:, yr]
+        win = int(round(seq.fps))
+        settled = np.array([i >= win and not sup[i - win : i + 1].any() for i in range(len(sup))])
+        ok = settled[1:] & settled[:-1] & (np.diff(t) > 0)
+        step = np.abs(np.diff(across))[ok]
+        return step / np.diff(t)[ok], float(step.sum()), float(np.abs(np.diff(psi))[ok].sum())
+
+    free_r, free_path, free_yaw = shuffle(Pipeline(ROBOT, _settings(True, stance_rate_m_s=None)).run(seq))
+    held_r, held_path, held_yaw = shuffle(Pipeline(ROBOT).run(seq))
+    assert len(held_r) > 200
+    assert np.percentile(free_r, 95) > 5 * s.stance_rate_m_s
+    assert np.percentile(held_r, 95) <= 1.25 * s.stance_rate_m_s
+    assert held_path < 0.25 * free_path
+    assert held_yaw < 0.2 * free_yaw

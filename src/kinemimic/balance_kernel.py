@@ -338,11 +338,11 @@ def balance_frame(q_row, t_i, h_l, h_r, imu_r, imu_p, has_imu, com_row, anc_row,
         st[sd] = max(need, st[sd] - drop_fade * max(t_i - drop_last, 0.0))
         D[o] = min(max(D[o] - st[sd] / cos_o, 0.05 * Lk[o]), Lk[o])
         _set(ank, o, axpy(hip[o], D[o], dhat[o]))
-        if active and st[sd] > need:
-            # the drop fading out is more than the swing foot needs: it would push that foot below the
-            # support's sole (the robot then stands on that foot alone, the model's COM between the feet), so
-            # the swing leg is shortened by the excess and the feet stay level
-            below = target - dot(sub(ank[k], ank[o]), sole_up)
+        if st[sd] > need and (active or w_single < rel):
+            # the drop fading out is more than the swing foot needs (or, back on both feet, needed at all): it
+            # would push this foot below the other's sole (the robot then stands on it alone, the model's COM
+            # between the feet), so this leg is shortened by the excess and the feet stay level
+            below = (target if active else 0.0) - dot(sub(ank[k], ank[o]), sole_up)
             if below > 0.0:
                 D[k] = min(max(D[k] - below / cos_k, 0.05 * Lk[k]), Lk[k])
                 _set(ank, k, axpy(hip[k], D[k], dhat[k]))
