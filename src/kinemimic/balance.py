@@ -48,7 +48,6 @@ Beyond the paper's sketch:
   it (the step is nearly linear in that factor), the COM and feet recomputed by forward kinematics, then
   balanced as usual. In physics this halved the remaining falls (in the settings sweep, MSR Action3D 14 → 7 of
   270, UTKinect actions 16 → 9 of 199, MSRC-12 3 → 2 of 24) for 0.02–0.26° of fidelity.
-
 - **Planted feet** (``stance_rate_m_s``, 10 mm/s; ``stance_yaw_rate_deg_s``, 5°/s): while both feet bear
   weight they cannot move against each other, yet the imitation moves them — an operator walking or turning
   shuffles the feet tens of millimetres and tens of degrees in half a second, and the yaw of a nearly straight
@@ -58,7 +57,14 @@ Beyond the paper's sketch:
   follow the imitation at most that fast; the held-back part is split between the legs, half each, in
   opposite directions (the pelvis moves over the planted feet instead), and both legs are solved again in
   closed form for their new hip→ankle lines, the COM recomputed by forward kinematics. A released swing foot
-  goes where the operator's goes, and where it lands is the new stance.
+  goes where the operator's goes, and where it lands is the new stance. In the settings sweep this took the
+  UTKinect whole sequences from 18 to 10 falls of 20 and MSR Action3D from 8 to 3 of 270, for 0.1–0.7° of
+  fidelity. (Holding the placement after the legs' lengths were set, instead of before, kept the feet closer
+  to the rates but fell far more: 16 of 20.)
+- **Back on both feet, level feet**: while the weight returns from one leg, the support leg's drop fades out
+  slowly; it used to outlast what the swing foot needed and lift the support foot off the ground by up to
+  14 mm, so the robot stood on the other foot alone with the model's COM between the feet. That foot's leg is
+  now shortened by the excess (UTKinect whole sequences 10 → 8 falls, MSRC-12 2 → 1).
 
 No iterations: every step is a few vector products. The per-frame mathematics is compiled
 (:mod:`kinemimic.balance_kernel`); this module holds the settings, the state and the driver.
