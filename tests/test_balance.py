@@ -227,7 +227,7 @@ def test_bend_kick_and_swing_recordings_that_used_to_fall_stand(shared: Path) ->
         "debounce_s": 0.15, "handover_s": 0.8, "single_max_flex_deg": 180.0, "leg_rate_deg_s": 1e9,
         "stance_rate_m_s": None,
     }  # fmt: skip
-    for name in ("a13_s03_e01", "a14_s01_e01", "a17_s03_e03"):
+    for name in ("a13_s01_e01", "a14_s03_e02", "a17_s03_e03"):
         seq = load(shared / "data" / "msr-action3d" / f"{name}_skeleton3D.txt")
         now = simulate_motion(Pipeline(ROBOT).run(seq).motion, ROBOT, seed=0)
         before = simulate_motion(Pipeline(ROBOT, _settings(True, **earlier)).run(seq).motion, ROBOT, seed=0)
@@ -331,3 +331,29 @@ def test_planted_feet_shuffle_far_less_than_the_imitation(shared: Path) -> None:
     assert np.percentile(held_r, 95) <= 1.25 * s.stance_rate_m_s
     assert held_path < 0.25 * free_path
     assert held_yaw < 0.2 * free_yaw
+
+
+@pytest.mark.slow
+def test_single_support_needs_a_straight_support_leg_and_the_pick_up_stands(shared: Path) -> None:
+    """UTKinect s02's pick-up: Kinect's ankles part as the operator bends down. With only the hip checked,
+    single support started with the support knee already bent 35° and went on while it bent to 84°: the robot,
+    crouched on one leg, fell. Single support now starts only with the support leg's hip and knee within
+    ``single_max_flex_deg`` and ends once either passes twice that; the robot stays on both feet and stands."""
+    from kinemimic.sources import load, split_segments
+
+    pick = next(s for lab, s in split_segments(load(shared / "data" / "utkinect" / "joints_s02_e01.txt"))
+                if lab == "pickUp")  # fmt: skip
+    s = BalanceSettings()
+    rt = Pipeline(ROBOT).retargeter
+    res = Pipeline(ROBOT).run(pick)
+    for k, side in ((1, "l"), (2, "r")):
+        knee = np.abs(res.q_unbalanced[res.balance.support == k][:, rt.legs[side].idx[3]])
+        assert np.all(np.rad2deg(knee) <= 2 * s.single_max_flex_deg + 1e-9)
+    rep = simulate_motion(res.motion, ROBOT, seed=0)
+    assert not rep.fell, rep.summary()
+    # with the support-leg checks off, single support lasts through the crouch
+    loose = Pipeline(ROBOT, _settings(True, single_max_flex_deg=180.0)).run(pick)
+    knees = np.abs(loose.q_unbalanced[:, [rt.legs["l"].idx[3], rt.legs["r"].idx[3]]])
+    on_one = loose.balance.support
+    crouch = np.where(on_one == 1, knees[:, 0], np.where(on_one == 2, knees[:, 1], 0.0))
+    assert np.rad2deg(crouch).max() > 60.0

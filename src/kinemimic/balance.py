@@ -30,9 +30,10 @@ Beyond the paper's sketch:
 - **When to stand on one leg** (measured in physics on the shared recordings; ``benchmarks/diagnose_falls.py``):
   most falls with balance on came in or just after single-leg support — false starts in bends and pick-ups
   (Kinect's ankles jump when the operator bends), and short lifts (steps, kicks) that end before the weight
-  has moved. So single support starts only with the support leg's hip nearly straight (``single_max_flex_deg``:
-  a flexed support hip is a bend, a crouch or a lunge), after a lift held ``debounce_s`` (0.5 s),
-  and the weight moves over ``handover_s`` (0.8 s). A faster handover fell more, not less (0.4 s: 66 of 270
+  has moved. So single support starts only with the support leg nearly straight, hip and knee within
+  ``single_max_flex_deg`` (a flexed support hip or knee is a bend, a crouch or a lunge), after a lift held
+  ``debounce_s`` (0.5 s), and the weight moves over ``handover_s`` (0.8 s); it ends, back onto both feet,
+  once the support leg flexes beyond twice that (a robot crouched on one leg topples: UTKinect pick-ups). A faster handover fell more, not less (0.4 s: 66 of 270
   MSR Action3D recordings against 42 at 0.8 s): the smooth shift's peak COM acceleration, 6·d/T², moves the
   ZMP by h/g·a, about 7 mm at 0.8 s for d ≈ 35 mm, h ≈ 0.2 m, but 27 mm at 0.4 s, nearly the sole's half width.
   1.0 s gave the same falls on the recordings within one file, but the built-in choreography's kick fell with
@@ -98,8 +99,9 @@ class BalanceSettings:
     ``inset_m``: how far inside the segment a corrected pose puts the COM.
     ``center_com``: in double support keep the COM over the middle of the feet with the leg lengths (default)
     rather than anywhere over the segment between them (the paper's model, with Fig. 7's correction).
-    ``single_max_flex_deg``: single support does not start while the support leg's hip is flexed beyond this (a
-    bend, a squat, a lunge to pick something up); 180 turns the check off. ``leg_rate_deg_s``: the fastest any
+    ``single_max_flex_deg``: single support does not start while the support leg's hip or knee is flexed
+    beyond this (a bend, a squat, a lunge to pick something up) and ends beyond twice this; 180 turns the
+    checks off. ``leg_rate_deg_s``: the fastest any
     leg joint may move, all leg joints slowed together. ``max_step_m``: in double support, the most the feet
     may differ in height along the COM's direction before both legs are taken toward standing (None: never).
     ``stance_rate_m_s`` / ``stance_yaw_rate_deg_s``: how fast the feet's placement and relative yaw may follow

@@ -44,6 +44,12 @@ def _hip_flexion(qi, leg_idx, leg_lo, leg_hi, k):
 
 
 @njit(cache=True, inline="always")
+def _flexion(qi, leg_idx, leg_lo, leg_hi, k):
+    """How far leg ``k`` is from straight (rad): the larger of its hip's flexion and its knee's bend."""
+    return max(_hip_flexion(qi, leg_idx, leg_lo, leg_hi, k), abs(qi[leg_idx[k][3]]))
+
+
+@njit(cache=True, inline="always")
 def _set(a, k, v):
     """Row k of a (2, 3) from the tuple v."""
     a[k, 0] = v[0]
@@ -189,8 +195,8 @@ def balance_frame(q_row, t_i, h_l, h_r, imu_r, imu_p, has_imu, com_row, anc_row,
         if abs(d) < single_off:
             st[S_BASE] += min(dt / baseline_tau, 1.0) * d
         want = RIGHT if d > single_on else (LEFT if d < -single_on else DOUBLE)
-        # a bend, a crouch or a lunge (the support leg's hip flexed) is no stance to stand on one leg from
-        if want != DOUBLE and _hip_flexion(q_row, leg_idx, leg_lo, leg_hi, 0 if want == LEFT else 1) > single_max_flex:
+        # a bend, a crouch or a lunge (the support leg's hip or knee flexed) is no stance to stand on one leg from
+        if want != DOUBLE and _flexion(q_row, leg_idx, leg_lo, leg_hi, 0 if want == LEFT else 1) > single_max_flex:
             want = DOUBLE
         if want != DOUBLE and want == int(st[S_WANT]):
             st[S_PEND] += dt
@@ -199,7 +205,13 @@ def balance_frame(q_row, t_i, h_l, h_r, imu_r, imu_p, has_imu, com_row, anc_row,
         st[S_WANT] = want
         if want != DOUBLE and st[S_PEND] >= debounce:
             sup = want
-    elif (sup == RIGHT and d < single_off) or (sup == LEFT and d > -single_off):
+    elif (
+        (sup == RIGHT and d < single_off)
+        or (sup == LEFT and d > -single_off)
+        # a squat or a deep bend on the support leg: back onto both feet (Kinect's ankles part when the
+        # operator bends down, and a robot crouched on one leg topples)
+        or _flexion(q_row, leg_idx, leg_lo, leg_hi, 0 if sup == LEFT else 1) > 2.0 * single_max_flex
+    ):
         # back on both feet: the next lift must again be held ``debounce`` before single support
         sup = DOUBLE
         st[S_WANT] = DOUBLE
