@@ -357,3 +357,31 @@ def test_single_support_needs_a_straight_support_leg_and_the_pick_up_stands(shar
     on_one = loose.balance.support
     crouch = np.where(on_one == 1, knees[:, 0], np.where(on_one == 2, knees[:, 1], 0.0))
     assert np.rad2deg(crouch).max() > 60.0
+
+
+@pytest.mark.slow
+def test_feet_never_closer_than_the_soles_allow_and_the_narrow_stance_stands(shared: Path) -> None:
+    """MSR Action3D a18 s03 e02 starts with both hips rolled in: the imitated feet stand 15 mm apart side by
+    side, the soles overlapping, and the robot fell sideways off a support narrower than a foot. The soles now
+    never come closer side by side than their widths and ``feet_gap_m`` (the left ankle from the right along
+    the feet's lateral axis, measured here across V), and it stands."""
+    from kinemimic.sources import load
+
+    seq = load(shared / "data" / "msr-action3d" / "a18_s03_e02_skeleton3D.txt")
+    s = BalanceSettings()
+    narrow = Pipeline(ROBOT, _settings(True, feet_gap_m=-1.0)).run(seq)  # no floor under the distance
+    res = Pipeline(ROBOT).run(seq)
+    lo = 2 * ROBOT.sole_half_width_m + s.feet_gap_m
+
+    def across(r) -> np.ndarray:  # type: ignore[no-untyped-def]
+        ankles = np.array([ROBOT.roles["l_ankle_pitch"], ROBOT.roles["r_ankle_pitch"]])
+        _, anc = ROBOT.com_and_anchors(r.motion.q, ankles)
+        d = anc[:, 0] - anc[:, 1]
+        v = r.balance.v
+        return np.linalg.norm(d - v * np.sum(d * v, axis=1)[:, None], axis=1)
+
+    assert across(narrow).min() < 0.5 * lo
+    assert across(res)[res.balance.support == 0].min() > lo - 2e-3
+    assert simulate_motion(narrow.motion, ROBOT, seed=0).fell
+    rep = simulate_motion(res.motion, ROBOT, seed=0)
+    assert not rep.fell, rep.summary()

@@ -44,6 +44,7 @@ def test_front_kernel_com_is_the_models(shared: Path) -> None:
 
     robot = RobotModel.load("op3")
     bal = BalanceSettings(max_step_m=None, stance_rate_m_s=None)
-    res = Pipeline(robot, replace(PipelineSettings(), balance=bal)).run(load(shared / "data" / "msrc12" / "P3_1_9A_p13.csv").slice(0, 200))
+    seq = load(shared / "data" / "msrc12" / "P3_1_9A_p13.csv").slice(0, 200)
+    res = Pipeline(robot, replace(PipelineSettings(), balance=bal)).run(seq)
     com = np.array([robot.com(q) for q in res.q_unbalanced[::20]])
     assert np.abs(com - res.balance.com[::20]).max() < 1e-9

@@ -33,9 +33,10 @@ Beyond the paper's sketch:
   has moved. So single support starts only with the support leg nearly straight, hip and knee within
   ``single_max_flex_deg`` (a flexed support hip or knee is a bend, a crouch or a lunge), after a lift held
   ``debounce_s`` (0.5 s), and the weight moves over ``handover_s`` (0.8 s); it ends, back onto both feet,
-  once the support leg flexes beyond twice that (a robot crouched on one leg topples: UTKinect pick-ups). A faster handover fell more, not less (0.4 s: 66 of 270
-  MSR Action3D recordings against 42 at 0.8 s): the smooth shift's peak COM acceleration, 6·d/T², moves the
-  ZMP by h/g·a, about 7 mm at 0.8 s for d ≈ 35 mm, h ≈ 0.2 m, but 27 mm at 0.4 s, nearly the sole's half width.
+  once the support leg flexes beyond twice that (a robot crouched on one leg topples: UTKinect pick-ups). A
+  faster handover fell more, not less (0.4 s: 66 of 270 MSR Action3D recordings against 42 at 0.8 s): the
+  smooth shift's peak COM acceleration, 6·d/T², moves the ZMP by h/g·a, about 7 mm at 0.8 s for d ≈ 35 mm,
+  h ≈ 0.2 m, but 27 mm at 0.4 s, nearly the sole's half width.
   1.0 s gave the same falls on the recordings within one file, but the built-in choreography's kick fell with
   it (the kick ends before the slower shift has finished); 0.8 s keeps it standing.
 - **Leg rate limit** (``leg_rate_deg_s``, 120°/s, half the servos' speed): the balanced legs move at most that
@@ -62,6 +63,9 @@ Beyond the paper's sketch:
   UTKinect whole sequences from 18 to 10 falls of 20 and MSR Action3D from 8 to 3 of 270, for 0.1–0.7° of
   fidelity. (Holding the placement after the legs' lengths were set, instead of before, kept the feet closer
   to the rates but fell far more: 16 of 20.)
+- **Feet apart** (``feet_gap_m``, 10 mm): with both feet down the soles never come closer side by side than
+  their widths and this gap. Hips rolled in put the imitated feet 15 mm apart, the soles overlapping: a
+  support narrower than one foot, and the robot fell sideways off it (MSR Action3D a18 s03 e02).
 - **Back on both feet, level feet**: while the weight returns from one leg, the support leg's drop fades out
   slowly; it used to outlast what the swing foot needed and lift the support foot off the ground by up to
   14 mm, so the robot stood on the other foot alone with the model's COM between the feet. That foot's leg is
@@ -105,7 +109,8 @@ class BalanceSettings:
     leg joint may move, all leg joints slowed together. ``max_step_m``: in double support, the most the feet
     may differ in height along the COM's direction before both legs are taken toward standing (None: never).
     ``stance_rate_m_s`` / ``stance_yaw_rate_deg_s``: how fast the feet's placement and relative yaw may follow
-    the imitation while both bear weight (None: freely).
+    the imitation while both bear weight (None: freely); ``feet_gap_m``: the least gap between the soles side
+    by side while both bear weight (with the stance rates on).
     """
 
     enabled: bool = True
@@ -125,6 +130,7 @@ class BalanceSettings:
     max_step_m: float | None = 0.01
     stance_rate_m_s: float | None = 0.01
     stance_yaw_rate_deg_s: float | None = 5.0
+    feet_gap_m: float = 0.01
 
 
 @dataclass(frozen=True)
@@ -204,6 +210,7 @@ class Balancer:
             np.asarray(robot.standing_q, np.float64), robot.fk_params, self.anchor_ids,
             float(s.stance_rate_m_s or 0.0),
             float(np.deg2rad(s.stance_yaw_rate_deg_s)) if s.stance_yaw_rate_deg_s is not None else 1e9,
+            float(s.feet_gap_m),
         )  # fmt: skip
         assert len(self.params) == len(balance_kernel.PARAMS)
 

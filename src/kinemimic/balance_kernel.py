@@ -62,7 +62,7 @@ PARAMS = (
     "leg_idx", "leg_w", "leg_lo", "leg_hi", "leg_t0", "leg_s0", "leg_n0", "leg_L", "single_on", "single_off",
     "debounce", "baseline_tau", "handover", "release_at", "max_drop", "drop_fade", "inset_m", "ball_radius",
     "center_com", "sole_hl", "sole_hw", "single_max_flex", "leg_rate", "max_step", "standing", "fk", "anc_ids",
-    "stance_rate", "stance_yaw_rate",
+    "stance_rate", "stance_yaw_rate", "feet_gap",
 )  # fmt: skip
 
 
@@ -124,11 +124,12 @@ def _plant_yaw(q_row, dt, released, st, bp):
 @njit(cache=True)
 def _plant(q_row, dt, released, com_row, anc_row, st, bp):
     """Hold the stance: the left ankle's place from the right one across the ground plane (normal: from the
-    feet's midpoint to the COM; axes: the feet's mean heading) moves at most ``stance_rate`` m/s toward the imitated one, unless the swing
-    foot is ``released``. When it is held back, both ankles are moved by half the difference each, in opposite
-    directions, and both legs solved again in closed form for their new hip→ankle lines (§4.3). Returns True
-    when the legs changed."""
-    leg_idx, leg_w, leg_lo, leg_hi, leg_t0, leg_s0, leg_n0, leg_L = bp[0], bp[1], bp[2], bp[3], bp[4], bp[5], bp[6], bp[7]
+    feet's midpoint to the COM; axes: the feet's mean heading) moves at most ``stance_rate`` m/s toward the
+    imitated one, and never brings the soles closer side by side than their widths and ``feet_gap``, unless
+    the swing foot is ``released``. What is held back moves both ankles by half each, in opposite directions,
+    and both legs are solved again in closed form for their new hip→ankle lines (§4.3). Returns True when the
+    legs changed."""
+    leg_idx, leg_w, leg_lo, leg_hi, leg_t0, leg_s0, leg_n0, leg_L = bp[:8]
     stance_rate, center_com = bp[27], bp[18]
     a_l = v3(anc_row[1])
     a_r = v3(anc_row[3])
@@ -142,17 +143,21 @@ def _plant(q_row, dt, released, com_row, anc_row, st, bp):
     if released or math.isnan(st[S_STANCE]):
         st[S_STANCE] = s1
         st[S_STANCE + 1] = s2
-        return False
+        if released:
+            return False
     d1, d2 = s1 - st[S_STANCE], s2 - st[S_STANCE + 1]
     step = math.sqrt(d1 * d1 + d2 * d2)
     lim = stance_rate * dt
     f = lim / step if step > lim else 1.0
     st[S_STANCE] += f * d1
-    st[S_STANCE + 1] += f * d2
-    if step - lim < 1e-4:
+    # the soles never closer side by side than their widths and ``feet_gap`` (feet that touch or cross stand
+    # on a support too narrow to balance over, and collide)
+    st[S_STANCE + 1] = max(st[S_STANCE + 1] + f * d2, 2.0 * bp[20] + bp[29])
+    b1, b2 = s1 - st[S_STANCE], s2 - st[S_STANCE + 1]
+    if b1 * b1 + b2 * b2 < 1e-8:
         return False
-    # the part of the imitated change that is held back, half on each ankle
-    back = scale(add(scale(e1, d1), scale(e2, d2)), 0.5 * (1.0 - f))
+    # the part of the imitated placement that is held back, half on each ankle
+    back = scale(add(scale(e1, b1), scale(e2, b2)), 0.5)
     for k in range(2):
         idx = leg_idx[k]
         hip = v3(anc_row[2 * k])
@@ -180,7 +185,7 @@ def balance_frame(q_row, t_i, h_l, h_r, imu_r, imu_p, has_imu, com_row, anc_row,
     (stability, support, V, margin, shortening, alpha, beta, gamma)."""
     (leg_idx, leg_w, leg_lo, leg_hi, leg_t0, leg_s0, leg_n0, leg_L, single_on, single_off, debounce,
      baseline_tau, handover, release_at, max_drop, drop_fade, inset_m, ball_radius, center_com, sole_hl, sole_hw,
-     single_max_flex, leg_rate, max_step, standing, fk, anc_ids, stance_rate, _) = bp  # fmt: skip
+     single_max_flex, leg_rate, max_step, standing, fk, anc_ids, stance_rate, _, _) = bp  # fmt: skip
     ank, hip, dhat, D, D0, Lk, qpos, xpos, xmat, anchor = scr
     drop_last = st[S_DROP_T] if not math.isnan(st[S_DROP_T]) else t_i
     # ---- support phase (the operator's feet heights, baseline, debounce, hysteresis, handover)
