@@ -287,10 +287,12 @@ def test_run_into_virtual_robot_through_a_pty(
     assert lost == robot_side["frames_missing"] == len(sent) - len(seq)
     assert lost >= 0.5 * 50 * 0.8  # the robot was away for 0.5 s: those commands could not reach it
     # every command is accounted for: written, or dropped / skipped while the robot was away (less the one
-    # skipped command the reconnect resent)
-    assert n_sent - len(seq) == (
+    # skipped command the reconnect resent). One more may be lost unseen: a frame the run wrote into the pty
+    # in the instant the robot hung up is gone with the closed end (seen once, on a loaded machine).
+    unseen = n_sent - len(seq) - (
         serial["frames_dropped"] + serial["skipped_while_disconnected"] - serial["resent_on_reconnect"]
     )
+    assert unseen in (0, 1)
     # the first frame after the reconnect is the current pose, not one queued before the robot went away:
     # such a frame would be at least the 0.5 s outage old when it arrived
     t_cmd = sent.meta["clock_t0_s"] + sent.t  # the run's clock; perf_counter is one time base per machine
