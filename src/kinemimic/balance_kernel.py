@@ -250,9 +250,16 @@ def balance_frame(q_row, t_i, h_l, h_r, imu_r, imu_p, has_imu, com_row, anc_row,
     # each other follows the imitation at most ``stance_rate`` m/s; a released swing foot moves freely
     if stance_rate > 0.0:
         released = max(wl, wr) >= release_at
-        if _plant_yaw(q_row, dt, released, st, bp):
-            _fk(q_row, bp, scr, com_row, anc_row)
-        if _plant(q_row, dt, released, com_row, anc_row, st, bp):
+        y_l, y_r = q_row[leg_idx[0][0]], q_row[leg_idx[1][0]]
+        yawed = _plant_yaw(q_row, dt, released, st, bp)
+        if yawed:
+            # the ankles turned with the hip yaws (about the yaw axis through the hip: near enough for the
+            # placement below; the forward kinematics after it is exact)
+            for k in range(2):
+                dy = q_row[leg_idx[k][0]] - (y_l if k == 0 else y_r)
+                h_k = v3(anc_row[2 * k])
+                _set(anc_row, 2 * k + 1, add(h_k, vrot(leg_w[k, 0], dy, sub(v3(anc_row[2 * k + 1]), h_k))))
+        if _plant(q_row, dt, released, com_row, anc_row, st, bp) or yawed:
             _fk(q_row, bp, scr, com_row, anc_row)
 
     # ---- the feet, their legs' lengths

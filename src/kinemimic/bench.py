@@ -451,7 +451,9 @@ def bench_robot(
             stream_s.append(clock() - t0)
     say(f"{robot.name}: pipeline streaming {_ms(stream_s, 50):.3f} ms p50")
 
-    # the same pipeline in batch, whole recordings
+    # the same pipeline in batch, whole recordings (after a warm-up run long enough for the parallel driver,
+    # so a first compile is not counted)
+    pipe.run(seqs[0][1].slice(0, 2 * pipe.parallel_from))
     batch_s = 0.0
     for _, seq in seqs:
         t0 = clock()
