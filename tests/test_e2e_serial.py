@@ -289,8 +289,10 @@ def test_run_into_virtual_robot_through_a_pty(
     # every command is accounted for: written, or dropped / skipped while the robot was away (less the one
     # skipped command the reconnect resent). One more may be lost unseen: a frame the run wrote into the pty
     # in the instant the robot hung up is gone with the closed end (seen once, on a loaded machine).
-    unseen = n_sent - len(seq) - (
-        serial["frames_dropped"] + serial["skipped_while_disconnected"] - serial["resent_on_reconnect"]
+    unseen = (
+        n_sent
+        - len(seq)
+        - (serial["frames_dropped"] + serial["skipped_while_disconnected"] - serial["resent_on_reconnect"])
     )
     assert unseen in (0, 1)
     # the first frame after the reconnect is the current pose, not one queued before the robot went away:
