@@ -51,7 +51,7 @@ def _flexion(qi, leg_idx, leg_lo, leg_hi, k):
 
 @njit(cache=True, inline="always")
 def _set(a, k, v):
-    """Row k of a (2, 3) from the tuple v."""
+    """Row k of an (m, 3) array from the tuple v."""
     a[k, 0] = v[0]
     a[k, 1] = v[1]
     a[k, 2] = v[2]
