@@ -40,7 +40,8 @@ Beyond the paper's sketch:
   1.0 s gave the same falls on the recordings within one file, but the built-in choreography's kick fell with
   it (the kick ends before the slower shift has finished); 0.8 s keeps it standing.
 - **Leg rate limit** (``leg_rate_deg_s``, 120°/s, half the servos' speed): the balanced legs move at most that
-  fast, all twelve leg joints scaled by one factor so the soles keep the relation the ankles set. A jump in the
+  fast, all twelve leg joints scaled by one factor so the soles stay parallel (not exactly level: mid-blend
+  the feet were measured up to 14 mm apart in height, and levelling them again fell more). A jump in the
   skeleton (Kinect losing the legs) or in the correction (a handover, a lengthened leg) otherwise throws the
   robot off its feet; limiting each joint on its own fell far more often (the ankles lag the hips).
 - **Steps the legs cannot level** (``max_step_m``, 10 mm): in double support a lunge or an uneven deep bend
@@ -68,7 +69,7 @@ Beyond the paper's sketch:
   support narrower than one foot, and the robot fell sideways off it (MSR Action3D a18 s03 e02).
 - **Back on both feet, level feet**: while the weight returns from one leg, the support leg's drop fades out
   slowly; it used to outlast what the swing foot needed and lift the support foot off the ground by up to
-  14 mm, so the robot stood on the other foot alone with the model's COM between the feet. That foot's leg is
+  14 mm, so the robot stood on the other foot alone with the model's COM between the feet. The other leg is
   now shortened by the excess (UTKinect whole sequences 10 → 8 falls, MSRC-12 2 → 1).
 
 No iterations: every step is a few vector products. The per-frame mathematics is compiled
