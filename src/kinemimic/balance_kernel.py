@@ -13,7 +13,7 @@ import numpy as np
 from numba import njit
 
 from kinemimic.retarget.kernel import ankles_t, leg_solve_t
-from kinemimic.robot.fk_kernel import fk_frame, fk_scratch
+from kinemimic.robot.fk_kernel import fk_pose, fk_scratch
 from kinemimic.vec import add, angle, axpy, cross, dot, norm, reject, scale, sub, unit, v3
 from kinemimic.vec import rotate as vrot
 
@@ -64,6 +64,11 @@ PARAMS = (
     "center_com", "sole_hl", "sole_hw", "single_max_flex", "leg_rate", "max_step", "standing", "fk", "anc_ids",
     "stance_rate", "stance_yaw_rate", "feet_gap",
 )  # fmt: skip
+# where the helpers below find their settings in that tuple
+_LEG_L, _CENTER_COM, _SOLE_HW, _FK, _ANC_IDS, _STANCE_RATE, _STANCE_YAW_RATE, _FEET_GAP = (
+    PARAMS.index(k) for k in ("leg_L", "center_com", "sole_hw", "fk", "anc_ids", "stance_rate", "stance_yaw_rate",
+                              "feet_gap")
+)  # fmt: skip
 
 
 @njit(cache=True)
@@ -71,7 +76,7 @@ def scratch(bp):
     """Per-call scratch for :func:`balance_frame` (settings ``bp``): the feet ``ank``, hips ``hip``, hip→heel
     directions ``dhat`` (2, 3), the legs' lengths now ``D`` and before ``D0`` (2,), their full lengths ``Lk``
     (2,), and the forward kinematics' ``qpos``, ``xpos``, ``xmat``, ``anchor``."""
-    leg_L, fk = bp[7], bp[25]
+    leg_L, fk = bp[_LEG_L], bp[_FK]
     Lk = np.empty(2)
     for k in range(2):
         Lk[k] = leg_L[k, 0] + leg_L[k, 1]
@@ -83,13 +88,26 @@ def scratch(bp):
 @njit(cache=True)
 def _fk(q_row, bp, scr, com_row, anc_row):
     """The COM and the anchors of pose ``q_row`` by forward kinematics, into ``com_row`` and ``anc_row``."""
-    fk, anc_ids = bp[25], bp[26]
-    qpos, xpos, xmat, anchor = scr[6], scr[7], scr[8], scr[9]
-    parent, b_pos, b_R, b_ipos, mass, jnt0, jntn, hinge, jpos, jaxis, qadr, _, qidx = fk
-    for j in range(q_row.shape[0]):
-        qpos[qidx[j]] = q_row[j]
-    fk_frame(qpos, parent, b_pos, b_R, b_ipos, mass, jnt0, jntn, hinge, jpos, jaxis, qadr, anc_ids, xpos, xmat,
-             anchor, com_row, anc_row)  # fmt: skip
+    fk_pose(q_row, bp[_FK], bp[_ANC_IDS], scr[6], scr[7], scr[8], scr[9], com_row, anc_row)
+
+
+@njit(cache=True)
+def _solve_leg(q_row, k, d, frac, turn, bp):
+    """Leg ``k`` of ``q_row`` solved in closed form (§4.3) for the hip→heel direction ``d`` at ``frac`` of its
+    length, in its present leg plane (hip yaw and roll); its hip pitch and knee set within their limits, and
+    with ``turn`` the yaw and roll too, for a plane turned to contain a new ``d``."""
+    leg_idx, leg_w, leg_lo, leg_hi, leg_t0, leg_s0, leg_n0, leg_L = bp[:8]
+    idx = leg_idx[k]
+    n = vrot(leg_w[k, 0], q_row[idx[0]], vrot(leg_w[k, 1], q_row[idx[1]], leg_n0[k]))
+    if turn:
+        n = unit(reject(n, d))
+    y, r, pitch, knee = leg_solve_t(leg_w[k], leg_lo[k], leg_hi[k], leg_t0[k], leg_s0[k], leg_n0[k], leg_L[k, 0],
+                                    leg_L[k, 1], d, n, frac)  # fmt: skip
+    if turn:
+        q_row[idx[0]] = min(max(y, leg_lo[k, 0]), leg_hi[k, 0])
+        q_row[idx[1]] = min(max(r, leg_lo[k, 1]), leg_hi[k, 1])
+    q_row[idx[2]] = min(max(pitch, leg_lo[k, 2]), leg_hi[k, 2])
+    q_row[idx[3]] = min(max(knee, leg_lo[k, 3]), leg_hi[k, 3])
 
 
 @njit(cache=True)
@@ -98,7 +116,7 @@ def _plant_yaw(q_row, dt, released, st, bp):
     ``stance_yaw_rate`` rad/s of change unless the swing foot is ``released``; the held-back part is taken off
     both hip yaws, half each (the pelvis turns over the planted feet instead). Returns True when the legs
     changed."""
-    leg_idx, leg_w, leg_lo, leg_hi, yaw_rate = bp[0], bp[1], bp[2], bp[3], bp[28]
+    leg_idx, leg_w, leg_lo, leg_hi, yaw_rate = bp[0], bp[1], bp[2], bp[3], bp[_STANCE_YAW_RATE]
     il, ir = leg_idx[0][0], leg_idx[1][0]
     sl = 1.0 if leg_w[0, 0, 2] >= 0 else -1.0
     sr = 1.0 if leg_w[1, 0, 2] >= 0 else -1.0
@@ -129,8 +147,8 @@ def _plant(q_row, dt, released, com_row, anc_row, st, bp):
     the swing foot is ``released``. What is held back moves both ankles by half each, in opposite directions,
     and both legs are solved again in closed form for their new hip→ankle lines (§4.3). Returns True when the
     legs changed."""
-    leg_idx, leg_w, leg_lo, leg_hi, leg_t0, leg_s0, leg_n0, leg_L = bp[:8]
-    stance_rate, center_com = bp[27], bp[18]
+    leg_idx, leg_w, leg_L = bp[0], bp[1], bp[_LEG_L]
+    stance_rate, center_com = bp[_STANCE_RATE], bp[_CENTER_COM]
     a_l = v3(anc_row[1])
     a_r = v3(anc_row[3])
     g = unit(sub(v3(com_row), scale(add(a_l, a_r), 0.5))) if center_com else (0.0, 0.0, 1.0)
@@ -152,27 +170,19 @@ def _plant(q_row, dt, released, com_row, anc_row, st, bp):
     st[S_STANCE] += f * d1
     # the soles never closer side by side than their widths and ``feet_gap`` (feet that touch or cross stand
     # on a support too narrow to balance over, and collide)
-    st[S_STANCE + 1] = max(st[S_STANCE + 1] + f * d2, 2.0 * bp[20] + bp[29])
+    st[S_STANCE + 1] = max(st[S_STANCE + 1] + f * d2, 2.0 * bp[_SOLE_HW] + bp[_FEET_GAP])
     b1, b2 = s1 - st[S_STANCE], s2 - st[S_STANCE + 1]
     if b1 * b1 + b2 * b2 < 1e-8:
         return False
     # the part of the imitated placement that is held back, half on each ankle
     back = scale(add(scale(e1, b1), scale(e2, b2)), 0.5)
     for k in range(2):
-        idx = leg_idx[k]
         hip = v3(anc_row[2 * k])
         ank = sub(v3(anc_row[2 * k + 1]), back) if k == 0 else add(v3(anc_row[2 * k + 1]), back)
         dv = sub(ank, hip)
         dh = unit(dv)
         Lk = leg_L[k, 0] + leg_L[k, 1]
-        n = vrot(leg_w[k, 0], q_row[idx[0]], vrot(leg_w[k, 1], q_row[idx[1]], leg_n0[k]))
-        n = unit(reject(n, dh))
-        y, r, pitch, knee = leg_solve_t(leg_w[k], leg_lo[k], leg_hi[k], leg_t0[k], leg_s0[k], leg_n0[k],
-                                        leg_L[k, 0], leg_L[k, 1], dh, n, min(norm(dv) / Lk, 1.0))  # fmt: skip
-        q_row[idx[0]] = min(max(y, leg_lo[k, 0]), leg_hi[k, 0])
-        q_row[idx[1]] = min(max(r, leg_lo[k, 1]), leg_hi[k, 1])
-        q_row[idx[2]] = min(max(pitch, leg_lo[k, 2]), leg_hi[k, 2])
-        q_row[idx[3]] = min(max(knee, leg_lo[k, 3]), leg_hi[k, 3])
+        _solve_leg(q_row, k, dh, min(norm(dv) / Lk, 1.0), True, bp)
     return True
 
 
@@ -186,7 +196,7 @@ def balance_frame(q_row, t_i, h_l, h_r, imu_r, imu_p, has_imu, com_row, anc_row,
     (leg_idx, leg_w, leg_lo, leg_hi, leg_t0, leg_s0, leg_n0, leg_L, single_on, single_off, debounce,
      baseline_tau, handover, release_at, max_drop, drop_fade, inset_m, ball_radius, center_com, sole_hl, sole_hw,
      single_max_flex, leg_rate, max_step, standing, fk, anc_ids, stance_rate, _, _) = bp  # fmt: skip
-    ank, hip, dhat, D, D0, Lk, qpos, xpos, xmat, anchor = scr
+    ank, hip, dhat, D, D0, Lk = scr[0], scr[1], scr[2], scr[3], scr[4], scr[5]
     drop_last = st[S_DROP_T] if not math.isnan(st[S_DROP_T]) else t_i
     # ---- support phase (the operator's feet heights, baseline, debounce, hysteresis, handover)
     dt = 0.0 if math.isnan(st[S_T]) else max(t_i - st[S_T], 0.0)
@@ -375,15 +385,10 @@ def balance_frame(q_row, t_i, h_l, h_r, imu_r, imu_p, has_imu, com_row, anc_row,
     # ---- the legs at their new lengths (§4.3), then the ankles so each sole is normal to V (§5.2)
     short = 0.0
     for k in range(2):
-        idx = leg_idx[k]
         short = max(short, abs(D[k] - D0[k]))
         if abs(D[k] - D0[k]) > 1e-6:
-            n = vrot(leg_w[k, 0], q_row[idx[0]], vrot(leg_w[k, 1], q_row[idx[1]], leg_n0[k]))
-            _, _, pitch, knee = leg_solve_t(leg_w[k], leg_lo[k], leg_hi[k], leg_t0[k], leg_s0[k], leg_n0[k],
-                                            leg_L[k, 0], leg_L[k, 1], dhat[k], n, D[k] / Lk[k])  # fmt: skip
             # within the limits now, so the ankles below are set for the pose the servos will take
-            q_row[idx[2]] = min(max(pitch, leg_lo[k, 2]), leg_hi[k, 2])
-            q_row[idx[3]] = min(max(knee, leg_lo[k, 3]), leg_hi[k, 3])
+            _solve_leg(q_row, k, v3(dhat[k]), D[k] / Lk[k], False, bp)
     for k in range(2):
         idx = leg_idx[k]
         w, lo, hi = leg_w[k], leg_lo[k], leg_hi[k]

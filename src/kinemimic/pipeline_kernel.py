@@ -16,7 +16,7 @@ from kinemimic.balance_kernel import balance_frame, store
 from kinemimic.balance_kernel import scratch as balance_scratch
 from kinemimic.filters import average_frame, gate_frame, velocity_frame
 from kinemimic.retarget.kernel import retarget_parts, select_branches
-from kinemimic.robot.fk_kernel import fk_frame, fk_scratch
+from kinemimic.robot.fk_kernel import fk_pose, fk_scratch
 from kinemimic.skeleton import MIRROR_INDEX, Joint
 
 _MIRROR = tuple(int(j) for j in MIRROR_INDEX)
@@ -127,9 +127,8 @@ def front_frames(P, t, mirror, cfg, state, out, bal):
     max_speed, margin, persist, rp, avg_on, windows, lower, upper, vel_on, v_max, up_tau, fk, want = cfg
     gate_last, gate_t, gate_count, branch_state, avg_buf, avg_pos, vel_q, vel_t, up_st = state
     out_pg, out_mask, out_raw, out_q, out_limited, out_heights, out_com, out_anc = out
-    parent, b_pos, b_R, b_ipos, mass, jnt0, jntn, hinge, jpos, jaxis, qadr, qpos0, qidx = fk
-    qpos = qpos0.copy()
-    xpos, xmat, anchor = fk_scratch(parent.shape[0], hinge.shape[0])
+    qpos = fk[11].copy()
+    xpos, xmat, anchor = fk_scratch(fk[0].shape[0], fk[7].shape[0])
     bscr = balance_scratch(bal[4])
     n = out_q.shape[1]
     pm = np.empty((20, 3))
@@ -150,10 +149,7 @@ def front_frames(P, t, mirror, cfg, state, out, bal):
         q = out_q[i]
         _filter_frame(raw, t[i], avg_on, avg_buf, avg_pos, windows, lower, upper, vel_on, v_max, vel_q, vel_t, avg,
                       vel_lim, q, out_limited[i])  # fmt: skip
-        for j in range(n):
-            qpos[qidx[j]] = q[j]
-        fk_frame(qpos, parent, b_pos, b_R, b_ipos, mass, jnt0, jntn, hinge, jpos, jaxis, qadr, want, xpos, xmat,
-                 anchor, out_com[i], out_anc[i])  # fmt: skip
+        fk_pose(q, fk, want, qpos, xpos, xmat, anchor, out_com[i], out_anc[i])
         _heights(pm, t[i], up_tau, up_st, out_heights[i])
         if bal[0]:
             _balance_one(i, out_q, t, out_heights, out_com, out_anc, out_limited, lower, upper, bal, bscr)
@@ -192,15 +188,11 @@ def front_frames_parallel(P, t, mirror, cfg, state, out, bal):
         _filter_frame(raw, t[i], avg_on, avg_buf, avg_pos, windows, lower, upper, vel_on, v_max, vel_q, vel_t, avg,
                       vel_lim, out_q[i], out_limited[i])  # fmt: skip
         _heights(pm_all[i], t[i], up_tau, up_st, out_heights[i])
-    parent, b_pos, b_R, b_ipos, mass, jnt0, jntn, hinge, jpos, jaxis, qadr, qpos0, qidx = fk
     for c in prange(n_chunks):
-        qpos = qpos0.copy()
-        xpos, xmat, anchor = fk_scratch(parent.shape[0], hinge.shape[0])
+        qpos = fk[11].copy()
+        xpos, xmat, anchor = fk_scratch(fk[0].shape[0], fk[7].shape[0])
         for i in range(c * chunk, min((c + 1) * chunk, T)):
-            for j in range(n):
-                qpos[qidx[j]] = out_q[i, j]
-            fk_frame(qpos, parent, b_pos, b_R, b_ipos, mass, jnt0, jntn, hinge, jpos, jaxis, qadr, want, xpos,
-                     xmat, anchor, out_com[i], out_anc[i])  # fmt: skip
+            fk_pose(out_q[i], fk, want, qpos, xpos, xmat, anchor, out_com[i], out_anc[i])
     if bal[0]:
         bscr = balance_scratch(bal[4])
         for i in range(T):

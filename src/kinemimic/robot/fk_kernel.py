@@ -104,6 +104,18 @@ def fk_scratch(nb, nj):
 
 
 @njit(cache=True)
+def fk_pose(q, fk, want, qpos, xpos, xmat, anchor, com_out, anc_out):
+    """:func:`fk_frame` for command joint angles ``q`` (n,): written into ``qpos`` (the other coordinates as
+    they are) by ``fk`` (``RobotModel.fk_params``), the COM into ``com_out`` (3,) and the anchors of joints
+    ``want`` into ``anc_out`` (k, 3)."""
+    parent, b_pos, b_R, b_ipos, mass, jnt0, jntn, hinge, jpos, jaxis, qadr, _, qidx = fk
+    for j in range(q.shape[0]):
+        qpos[qidx[j]] = q[j]
+    fk_frame(qpos, parent, b_pos, b_R, b_ipos, mass, jnt0, jntn, hinge, jpos, jaxis, qadr, want, xpos, xmat, anchor,
+             com_out, anc_out)  # fmt: skip
+
+
+@njit(cache=True)
 def com_and_anchors(qpos, parent, body_pos, body_R, body_ipos, mass, body_jnt0, body_jntn, jnt_hinge,
                     jnt_pos, jnt_axis, jnt_qadr, want, com_out, anc_out):  # fmt: skip
     """:func:`fk_frame` for each row of ``qpos`` (T, nq): the COM (T, 3) and the anchors (T, k, 3)."""
