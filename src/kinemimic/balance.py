@@ -106,8 +106,9 @@ class BalanceSettings:
     rather than anywhere over the segment between them (the paper's model, with Fig. 7's correction).
     ``single_max_flex_deg``: single support does not start while the support leg's hip or knee is flexed
     beyond this (a bend, a squat, a lunge to pick something up) and ends beyond twice this; 180 turns the
-    checks off. ``leg_rate_deg_s``: the fastest any leg joint may move, all leg joints slowed together. ``max_step_m``: in double support, the most the feet
-    may differ in height along the COM's direction before both legs are taken toward standing (None: never).
+    checks off. ``leg_rate_deg_s``: the fastest any leg joint may move, all leg joints slowed together.
+    ``max_step_m``: in double support, the most the feet may differ in height along the COM's direction before both
+    legs are taken toward standing (None: never).
     ``stance_rate_m_s`` / ``stance_yaw_rate_deg_s``: how fast the feet's placement and relative yaw may follow
     the imitation while both bear weight (None: freely); ``feet_gap_m``: the least gap between the soles side
     by side while both bear weight (with the stance rates on).
