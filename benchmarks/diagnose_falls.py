@@ -49,7 +49,7 @@ def _sequences(ds: str, path: str):  # type: ignore[no-untyped-def]
     return [(lab, s) for lab, s in split_segments(seq) if len(s) >= 4 and s.tracked.any()]
 
 
-def diagnose(item: tuple[str, str, str], balance_kw: dict | None = None) -> list[dict]:
+def diagnose(item: tuple[str, str, str], balance_kw: dict | None = None, seed: int = 0) -> list[dict]:
     from dataclasses import replace
     from pathlib import Path
 
@@ -76,7 +76,7 @@ def diagnose(item: tuple[str, str, str], balance_kw: dict | None = None) -> list
             crit.append((sim.tilt() - sim.intended_tilt, sim.height() / (sim.intended_height or sim.standing_height),
                          sim.body_on_floor()))  # fmt: skip
 
-        rep = simulate_motion(res.motion, robot, seed=0, frame_callback=cb)
+        rep = simulate_motion(res.motion, robot, seed=seed, frame_callback=cb)
         fid = fidelity(robot, res.positions_used, res.motion.q, "show", mask=res.tracked).summary()
         b = res.balance
         tm = res.motion.t

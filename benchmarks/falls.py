@@ -1,7 +1,9 @@
 """Falls table: every shared recording retargeted with balance on and off and replayed in MuJoCo physics.
 
-Run: ``python benchmarks/falls.py [--datasets msrc12,utkinect,msr-action3d] [--robot mbot] [--json OUT]``;
-``--balance '{"handover_s": 0.8}'`` overrides BalanceSettings fields (JSON) for the balance-on run.
+Run: ``python benchmarks/falls.py [--datasets msrc12,utkinect,msr-action3d] [--robot mbot] [--seeds 0,1,2]
+[--json OUT]``; ``--balance '{"handover_s": 0.8}'`` overrides BalanceSettings fields (JSON) for the balance-on
+run. Each seed is one draw of the servos' backlash; with several, the falls columns give the falls per seed and
+the margins and fidelity are the first seed's.
 """
 
 from __future__ import annotations
@@ -11,6 +13,8 @@ import json
 import sys
 import time
 from dataclasses import replace
+from multiprocessing import Pool
+from pathlib import Path
 
 import numpy as np
 
@@ -20,14 +24,42 @@ def _med(rows: list[dict], key: str, field: str) -> float:
     return float(np.median(v)) if v else float("nan")
 
 
-def main(argv: list[str] | None = None) -> int:
+def one(job: tuple[str, str, str, str, str, list[int]]) -> dict:
+    """One recording ``(dataset, path, robot, mode, balance JSON, seeds)`` with balance on and off."""
     from kinemimic.balance import BalanceSettings
     from kinemimic.metrics import fidelity
     from kinemimic.pipeline import Pipeline, PipelineSettings
     from kinemimic.robot import RobotModel
-    from kinemimic.shared import shared_dir
     from kinemimic.sim import simulate_motion
     from kinemimic.sources import load
+
+    ds, path, robot_name, mode, balance, seeds = job
+    robot = RobotModel.load(robot_name)
+    seq = load(path)
+    row: dict = {"dataset": ds, "file": Path(path).name, "frames": len(seq)}
+    for bal in (True, False):
+        kw = json.loads(balance) if bal else {}
+        s = replace(PipelineSettings().with_mode(mode), balance=BalanceSettings(enabled=bal, **kw))
+        res = Pipeline(robot, s).run(seq)
+        rep = simulate_motion(res.motion, robot, seed=seeds[0])
+        more = [simulate_motion(res.motion, robot, seed=sd).fell for sd in seeds[1:]]
+        fid = fidelity(robot, res.positions_used, res.motion.q, mode, mask=res.tracked).summary()
+        m = rep.com_margin_m[np.isfinite(rep.com_margin_m)]
+        row["on" if bal else "off"] = {
+            "fell": rep.fell,
+            "fell_per_seed": [rep.fell, *more],
+            "fall_time_s": rep.fall_time_s,
+            "fidelity_mean": fid["mean"],
+            "margin_p5_mm": float(np.percentile(m, 5) * 1000) if len(m) else None,
+            "margin_min_mm": float(m.min() * 1000) if len(m) else None,
+            "corrected": int(np.sum(res.motion.stability == 2)),
+            "model_margin_p5_mm": float(np.percentile(res.balance.margin_m, 5) * 1000),
+        }
+    return row
+
+
+def main(argv: list[str] | None = None) -> int:
+    from kinemimic.shared import shared_dir
 
     ap = argparse.ArgumentParser()
     ap.add_argument("--datasets", default="msrc12,utkinect,msr-action3d")
@@ -36,42 +68,28 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--limit", type=int, default=0, help="at most this many files per dataset")
     ap.add_argument("--json", help="write the per-file results here")
     ap.add_argument("--balance", default="{}", help="BalanceSettings fields (JSON) for the balance-on run")
+    ap.add_argument("--seeds", default="0", help="backlash draws, comma-separated")
+    ap.add_argument("--jobs", type=int, default=2, help="recordings processed at once")
     args = ap.parse_args(argv)
     root = shared_dir()
     if root is None:
         print("shared data folder not found", file=sys.stderr)
         return 2
-    robot = RobotModel.load(args.robot)
+    seeds = [int(x) for x in args.seeds.split(",")]
     patterns = {"msrc12": "*.csv", "utkinect": "joints_*.txt", "msr-action3d": "*_skeleton3D.txt"}
-    rows = []
-    t0 = time.perf_counter()
+    jobs = []
     for ds in args.datasets.split(","):
         files = sorted((root / "data" / ds).glob(patterns[ds]))
         if args.limit:
             files = files[: args.limit]
-        for f in files:
-            seq = load(f)
-            row = {"dataset": ds, "file": f.name, "frames": len(seq)}
-            for bal in (True, False):
-                kw = json.loads(args.balance) if bal else {}
-                s = replace(PipelineSettings().with_mode(args.mode), balance=BalanceSettings(enabled=bal, **kw))
-                res = Pipeline(robot, s).run(seq)
-                rep = simulate_motion(res.motion, robot, seed=0)
-                fid = fidelity(robot, res.positions_used, res.motion.q, args.mode, mask=res.tracked).summary()
-                key = "on" if bal else "off"
-                m = rep.com_margin_m[np.isfinite(rep.com_margin_m)]
-                row[key] = {
-                    "fell": rep.fell,
-                    "fall_time_s": rep.fall_time_s,
-                    "fidelity_mean": fid["mean"],
-                    "margin_p5_mm": float(np.percentile(m, 5) * 1000) if len(m) else None,
-                    "margin_min_mm": float(m.min() * 1000) if len(m) else None,
-                    "corrected": int(np.sum(res.motion.stability == 2)),
-                    "model_margin_p5_mm": float(np.percentile(res.balance.margin_m, 5) * 1000),
-                }
+        jobs += [(ds, str(f), args.robot, args.mode, args.balance, seeds) for f in files]
+    rows = []
+    t0 = time.perf_counter()
+    with Pool(args.jobs) as pool:
+        for row in pool.imap(one, jobs):
             rows.append(row)
             print(
-                f"{ds:13s} {f.name:32s} on: {'FELL' if row['on']['fell'] else 'ok  '} "
+                f"{row['dataset']:13s} {row['file']:32s} on: {'FELL' if row['on']['fell'] else 'ok  '} "
                 f"off: {'FELL' if row['off']['fell'] else 'ok  '} fid on {row['on']['fidelity_mean']:.1f} "
                 f"off {row['off']['fidelity_mean']:.1f}",
                 flush=True,
@@ -81,12 +99,19 @@ def main(argv: list[str] | None = None) -> int:
         "| COM margin p5 on / off, mm (median over files) | model margin p5 on, mm |"
     )
     print("|---|---|---|---|---|---|---|---|")
+
+    def falls(r: list[dict], key: str) -> str:
+        per = [sum(x[key]["fell_per_seed"][k] for x in r) for k in range(len(seeds))]
+        return " / ".join(map(str, per)) + (
+            f" (any: {sum(any(x[key]['fell_per_seed']) for x in r)})" if len(seeds) > 1 else ""
+        )
+
     for ds in args.datasets.split(","):
         r = [x for x in rows if x["dataset"] == ds]
         if not r:
             continue
         print(
-            f"| {ds} | {len(r)} | {sum(x['on']['fell'] for x in r)} | {sum(x['off']['fell'] for x in r)} | "
+            f"| {ds} | {len(r)} | {falls(r, 'on')} | {falls(r, 'off')} | "
             f"{np.mean([x['on']['fidelity_mean'] for x in r]):.1f} | "
             f"{np.mean([x['off']['fidelity_mean'] for x in r]):.1f} | "
             f"{_med(r, 'on', 'margin_p5_mm'):.0f} / {_med(r, 'off', 'margin_p5_mm'):.0f} | "
