@@ -219,13 +219,13 @@ def test_the_legs_move_no_faster_than_the_rate_limit_and_together() -> None:
 @pytest.mark.slow
 def test_bend_kick_and_swing_recordings_that_used_to_fall_stand(shared: Path) -> None:
     """MSR Action3D bend (a13), forward kick (a14) and tennis swing (a17) of subjects 1 and 3: with the earlier
-    single-leg timing (0.15 s debounce, 0.8 s handover, from any stance), no leg rate limit and free feet the
-    robot fell on each in physics; with the defaults it stands."""
+    single-leg timing (0.15 s debounce, 0.8 s handover, from any stance), no leg rate limit, free feet and legs
+    followed however the operator stands the robot fell on each in physics; with the defaults it stands."""
     from kinemimic.sources import load
 
     earlier = {
         "debounce_s": 0.15, "handover_s": 0.8, "single_max_flex_deg": 180.0, "leg_rate_deg_s": 1e9,
-        "stance_rate_m_s": None,
+        "stance_rate_m_s": None, "trust_legs": False,
     }  # fmt: skip
     for name in ("a13_s01_e01", "a14_s03_e02", "a17_s03_e03"):
         seq = load(shared / "data" / "msr-action3d" / f"{name}_skeleton3D.txt")
@@ -238,14 +238,14 @@ def test_bend_kick_and_swing_recordings_that_used_to_fall_stand(shared: Path) ->
 def test_a_step_the_legs_cannot_level_is_scaled_back_and_the_pick_up_stands(shared: Path) -> None:
     """UTKinect pick-ups (subjects 5 and 9): levelling the lunge's feet takes leg-length changes of 36–72 mm and
     the robot falls; with the legs taken toward standing where the feet differ by more than ``max_step_m``
-    (10 mm), the change is a fraction of that and it stands. (Both with the feet free to follow the imitation;
-    under the defaults, planted feet as well, it stands too.)"""
+    (10 mm), the change is a fraction of that and it stands. (Both with the feet free to follow the imitation
+    and the legs followed however the operator stands; under the defaults it stands too.)"""
     from kinemimic.sources import load, split_segments
 
     for name in ("joints_s05_e01.txt", "joints_s09_e01.txt"):
         pick = next(s for lab, s in split_segments(load(shared / "data" / "utkinect" / name)) if lab == "pickUp")
-        off = Pipeline(ROBOT, _settings(True, max_step_m=None, stance_rate_m_s=None)).run(pick)
-        on = Pipeline(ROBOT, _settings(True, stance_rate_m_s=None)).run(pick)
+        off = Pipeline(ROBOT, _settings(True, max_step_m=None, stance_rate_m_s=None, trust_legs=False)).run(pick)
+        on = Pipeline(ROBOT, _settings(True, stance_rate_m_s=None, trust_legs=False)).run(pick)
         assert off.balance.shortened_m.max() > 0.03
         assert on.balance.shortened_m.max() < 0.5 * off.balance.shortened_m.max()
         assert simulate_motion(off.motion, ROBOT, seed=0).fell, name
@@ -385,3 +385,49 @@ def test_feet_never_closer_than_the_soles_allow_and_the_narrow_stance_stands(sha
     assert simulate_motion(narrow.motion, ROBOT, seed=0).fell
     rep = simulate_motion(res.motion, ROBOT, seed=0)
     assert not rep.fell, rep.summary()
+
+
+def _turned_from_sensor_deg(seq: SkeletonSequence) -> np.ndarray:
+    """Per frame, how far (deg) the operator's shoulders and hips are turned from facing the sensor."""
+    from kinemimic.skeleton import Joint
+
+    P = seq.positions
+    v = (P[:, Joint.SHOULDER_LEFT] - P[:, Joint.SHOULDER_RIGHT]) + (P[:, Joint.HIP_LEFT] - P[:, Joint.HIP_RIGHT])
+    return np.degrees(np.arctan2(np.abs(v[:, 2]), np.abs(v[:, 0])))
+
+
+def test_the_legs_stop_following_an_operator_turned_from_the_sensor(shared: Path) -> None:
+    """UTKinect s08 walks across the view turned sideways: the sensor's legs then jump about (36° per frame
+    over the eight hip and knee joints). Where the operator has been turned more than 60° for a third of a
+    second, the robot's legs hardly move, no single-leg support starts, and with the trust gate off they jump
+    with the sensor's."""
+    from kinemimic.sources import load
+
+    seq = load(shared / "data" / "utkinect" / "joints_s08_e02.txt")
+    face = _turned_from_sensor_deg(seq)
+    side = np.array([face[max(0, i - 10) : i + 1].min() > 60.0 for i in range(len(face))])
+    idx = np.where(side[1:] & side[:-1])[0]
+    assert len(idx) > 20
+    legs = [ROBOT.joint_names.index(s + n) for s in ("l_", "r_") for n in ("hip_yaw", "hip_roll", "hip_pitch", "knee")]
+    on = Pipeline(ROBOT).run(seq)
+    off = Pipeline(ROBOT, _settings(True, trust_legs=False)).run(seq)
+    moved_on = np.abs(np.diff(on.motion.q[:, legs], axis=0))[idx].sum(1).mean()
+    moved_off = np.abs(np.diff(off.motion.q[:, legs], axis=0))[idx].sum(1).mean()
+    assert moved_off > np.deg2rad(15.0)
+    assert moved_on < 0.2 * moved_off
+    assert (on.balance.support[idx + 1] == 0).all()
+
+
+@pytest.mark.slow
+def test_recordings_that_fell_on_legs_the_sensor_lost_stand(shared: Path) -> None:
+    """UTKinect s01 walks in turned toward profile and stands on one leg on legs the sensor reports jumping
+    about, and an MSRC-12 kick turns the hips past 50°: both fell in physics with the legs followed however the
+    operator stands; with the trust gate they stand."""
+    from kinemimic.sources import load
+
+    for path in (shared / "data" / "utkinect" / "joints_s01_e02.txt", shared / "data" / "msrc12" / "P2_2_12A_p09.csv"):
+        seq = load(path)
+        before = simulate_motion(Pipeline(ROBOT, _settings(True, trust_legs=False)).run(seq).motion, ROBOT, seed=0)
+        now = simulate_motion(Pipeline(ROBOT).run(seq).motion, ROBOT, seed=0)
+        assert before.fell, path.name
+        assert not now.fell, (path.name, now.summary())

@@ -71,6 +71,18 @@ Beyond the paper's sketch:
   slowly; it used to outlast what the swing foot needed and lift the support foot off the ground by up to
   14 mm, so the robot stood on the other foot alone with the model's COM between the feet. The other leg is
   now shortened by the excess (UTKinect whole sequences 10 → 8 falls, MSRC-12 2 → 1).
+- **Legs the sensor cannot see** (``trust_legs``): Kinect tracks the legs of an operator who faces it. Turned
+  toward profile, one leg hides behind the other; near the side of the view the legs leave it (|x| / depth
+  past 0.45, where the sensor's half-angle of 28.5° gives 0.54). The reported legs then jump about: UTKinect
+  s08, walking across the view turned sideways, moves the eight hip and knee joints by 36° per frame between
+  them, and most of the UTKinect falls left came in such spells (walking in, turning away to pick something
+  up). A trust in the legs falls (at 4/s) as the body turns past 50° (to 0 at 70°) or the legs near the edge
+  (to 0 at 0.55), and comes back at 1/s; as it falls the robot's legs follow the imitation ever more slowly
+  and at 0 stand still, and no single support starts below 0.9 trust (one under way ends below 0.5). With
+  three backlash draws per recording (``sweep_balance.py --seeds 0,1,2``), MSRC-12 fell in 3 of 72 runs and
+  UTKinect whole sequences in 14 of 60 without it, 0 and 6 with it; at 35–55° 0 and 7, at 45–65° 1 and 5,
+  so the latest onset, which stills the fewest frames, is the default (the raw trust is below 1 in 2% of
+  MSRC-12's frames, whose kicks turn the hips, 15% of UTKinect's and 9% of MSR Action3D's).
 
 No iterations: every step is a few vector products. The per-frame mathematics is compiled
 (:mod:`kinemimic.balance_kernel`); this module holds the settings, the state and the driver.
@@ -112,6 +124,11 @@ class BalanceSettings:
     ``stance_rate_m_s`` / ``stance_yaw_rate_deg_s``: how fast the feet's placement and relative yaw may follow
     the imitation while both bear weight (None: freely); ``feet_gap_m``: the least gap between the soles side
     by side while both bear weight (with the stance rates on).
+    ``trust_legs``: follow the operator's legs only as far as the sensor can see them; the trust falls from 1
+    to 0 as the body turns from facing the sensor across ``trust_face_deg`` (the shoulders' and hips' lines
+    against the sensor's x axis) or the knees and ankles near the side of the view across ``trust_edge``
+    (|x| / depth), at ``trust_rate_s[0]`` per second, and returns at ``trust_rate_s[1]``; below 1 the legs
+    follow the imitation at trust² × ``trust_follow_hz`` per second, and at 0 they stand still.
     """
 
     enabled: bool = True
@@ -132,6 +149,11 @@ class BalanceSettings:
     stance_rate_m_s: float | None = 0.01
     stance_yaw_rate_deg_s: float | None = 5.0
     feet_gap_m: float = 0.01
+    trust_legs: bool = True
+    trust_face_deg: tuple[float, float] = (50.0, 70.0)
+    trust_edge: tuple[float, float] = (0.45, 0.55)
+    trust_rate_s: tuple[float, float] = (4.0, 1.0)
+    trust_follow_hz: float = 10.0
 
 
 @dataclass(frozen=True)
@@ -212,6 +234,9 @@ class Balancer:
             float(s.stance_rate_m_s or 0.0),
             float(np.deg2rad(s.stance_yaw_rate_deg_s)) if s.stance_yaw_rate_deg_s is not None else 1e9,
             float(s.feet_gap_m),
+            (1.0 if s.trust_legs else 0.0, float(np.deg2rad(s.trust_face_deg[0])),
+             float(np.deg2rad(s.trust_face_deg[1])), float(s.trust_edge[0]), float(s.trust_edge[1]),
+             float(s.trust_rate_s[0]), float(s.trust_rate_s[1]), float(s.trust_follow_hz)),
         )  # fmt: skip
         assert len(self.params) == len(balance_kernel.PARAMS)
 

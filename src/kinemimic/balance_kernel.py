@@ -21,11 +21,14 @@ from kinemimic.vec import rotate as vrot
 # support detection's baseline, wanted phase and pending time, the support legs' drops and when they were last
 # updated, then the last commanded leg joints (left leg's six, right leg's six; NaN before the first frame), then
 # the planted stance: the left ankle from the right one across the ground plane (two coordinates) and the feet's
-# relative yaw (NaN: none yet)
+# relative yaw (NaN: none yet), then how far the operator's legs are trusted (NaN: not yet) and the legs'
+# joints last followed from them (left six, right six)
 S_SUPPORT, S_WL, S_WR, S_T, S_BASE, S_WANT, S_PEND, S_DROP_L, S_DROP_R, S_DROP_T = range(10)
 S_QPREV = 10
 S_STANCE = 22
-STATE_SIZE = 25
+S_TRUST = 25
+S_HELD = 26
+STATE_SIZE = 38
 DOUBLE, LEFT, RIGHT = 0, 1, 2
 STABLE, LIMIT, CORRECTED = 0, 1, 2
 
@@ -62,7 +65,7 @@ PARAMS = (
     "leg_idx", "leg_w", "leg_lo", "leg_hi", "leg_t0", "leg_s0", "leg_n0", "leg_L", "single_on", "single_off",
     "debounce", "baseline_tau", "handover", "release_at", "max_drop", "drop_fade", "inset_m", "ball_radius",
     "center_com", "sole_hl", "sole_hw", "single_max_flex", "leg_rate", "max_step", "standing", "fk", "anc_ids",
-    "stance_rate", "stance_yaw_rate", "feet_gap",
+    "stance_rate", "stance_yaw_rate", "feet_gap", "trust",
 )  # fmt: skip
 # where the helpers below find their settings in that tuple
 _LEG_L, _CENTER_COM, _SOLE_HW, _FK, _ANC_IDS, _STANCE_RATE, _STANCE_YAW_RATE, _FEET_GAP = (
@@ -187,20 +190,46 @@ def _plant(q_row, dt, released, com_row, anc_row, st, bp):
 
 
 @njit(cache=True)
-def balance_frame(q_row, t_i, h_l, h_r, imu_r, imu_p, has_imu, com_row, anc_row, st, bp, scr):
+def balance_frame(q_row, t_i, h_l, h_r, face, edge, imu_r, imu_p, has_imu, com_row, anc_row, st, bp, scr):
     """One frame of the balance stage: ``q_row`` (n,) balanced in place at time ``t_i``; ``h_l``, ``h_r`` the
-    operator's ankle heights, ``imu_r``, ``imu_p`` the measured inclination (used when ``has_imu``),
-    ``com_row`` (3,) the COM and ``anc_row`` (4, 3) the hip and ankle pitch anchors (left, right) at ``q_row``,
-    ``st`` the state vector, ``bp`` the settings (:data:`PARAMS`), ``scr`` from :func:`scratch`. Returns
-    (stability, support, V, margin, shortening, alpha, beta, gamma)."""
+    operator's ankle heights, ``face`` (rad) how far the operator is turned from the sensor and ``edge`` how
+    near the legs are to the side of its view (the largest |x| / depth of knees and ankles), ``imu_r``,
+    ``imu_p`` the measured inclination (used when ``has_imu``), ``com_row`` (3,) the COM and ``anc_row`` (4, 3)
+    the hip and ankle pitch anchors (left, right) at ``q_row``, ``st`` the state vector, ``bp`` the settings
+    (:data:`PARAMS`), ``scr`` from :func:`scratch`. Returns (stability, support, V, margin, shortening, alpha,
+    beta, gamma)."""
     (leg_idx, leg_w, leg_lo, leg_hi, leg_t0, leg_s0, leg_n0, leg_L, single_on, single_off, debounce,
      baseline_tau, handover, release_at, max_drop, drop_fade, inset_m, ball_radius, center_com, sole_hl, sole_hw,
-     single_max_flex, leg_rate, max_step, standing, fk, anc_ids, stance_rate, _, _) = bp  # fmt: skip
+     single_max_flex, leg_rate, max_step, standing, fk, anc_ids, stance_rate, _, _,
+     trust_p) = bp  # fmt: skip
     ank, hip, dhat, D, D0, Lk = scr[0], scr[1], scr[2], scr[3], scr[4], scr[5]
     drop_last = st[S_DROP_T] if not math.isnan(st[S_DROP_T]) else t_i
     # ---- support phase (the operator's feet heights, baseline, debounce, hysteresis, handover)
     dt = 0.0 if math.isnan(st[S_T]) else max(t_i - st[S_T], 0.0)
     st[S_T] = t_i
+
+    # ---- the operator's legs, trusted or not: a body turned from the sensor hides one leg behind the other
+    # and one near the side of the view loses its legs, and the sensor then reports legs that jump about;
+    # as the trust falls (fast) the robot's legs follow the imitation ever more slowly and stop, until it
+    # returns (slowly); no single support starts without it
+    trusted = 1.0
+    if trust_p[0] > 0.0:
+        raw = min(1.0 - _smooth01((face - trust_p[1]) / (trust_p[2] - trust_p[1])),
+                  1.0 - _smooth01((edge - trust_p[3]) / (trust_p[4] - trust_p[3])))  # fmt: skip
+        if math.isnan(st[S_TRUST]):
+            st[S_TRUST] = raw
+        st[S_TRUST] += min(max(raw - st[S_TRUST], -trust_p[5] * dt), trust_p[6] * dt)
+        trusted = st[S_TRUST]
+        follow = 1.0 if trusted >= 1.0 else min(trusted * trusted * trust_p[7] * dt, 1.0)
+        for k in range(2):
+            for j in range(6):
+                jj = leg_idx[k][j]
+                h = st[S_HELD + 6 * k + j]
+                h = q_row[jj] if (follow >= 1.0 or math.isnan(h)) else h + follow * (q_row[jj] - h)
+                st[S_HELD + 6 * k + j] = h
+                q_row[jj] = h
+        if follow < 1.0:
+            _fk(q_row, bp, scr, com_row, anc_row)
     dh = h_l - h_r
     if math.isnan(st[S_BASE]):
         st[S_BASE] = min(max(dh, -single_off), single_off)
@@ -212,6 +241,8 @@ def balance_frame(q_row, t_i, h_l, h_r, imu_r, imu_p, has_imu, com_row, anc_row,
         want = RIGHT if d > single_on else (LEFT if d < -single_on else DOUBLE)
         # a bend, a crouch or a lunge (the support leg's hip or knee flexed) is no stance to stand on one leg from
         if want != DOUBLE and _flexion(q_row, leg_idx, leg_lo, leg_hi, 0 if want == LEFT else 1) > single_max_flex:
+            want = DOUBLE
+        if trusted < 0.9:
             want = DOUBLE
         if want != DOUBLE and want == int(st[S_WANT]):
             st[S_PEND] += dt
@@ -226,6 +257,7 @@ def balance_frame(q_row, t_i, h_l, h_r, imu_r, imu_p, has_imu, com_row, anc_row,
         # a squat or a deep bend on the support leg: back onto both feet (Kinect's ankles part when the
         # operator bends down, and a robot crouched on one leg topples)
         or _flexion(q_row, leg_idx, leg_lo, leg_hi, 0 if sup == LEFT else 1) > 2.0 * single_max_flex
+        or trusted < 0.5
     ):
         # back on both feet: the next lift must again be held ``debounce`` before single support
         sup = DOUBLE
@@ -461,7 +493,8 @@ def balance_frames(q, t, heights, imu, has_imu, com, anc, st, bp, out_stab, out_
     scr = scratch(bp)
     outs = (out_stab, out_support, out_v, out_margin, out_short, out_alpha, out_beta, out_gamma)
     for i in range(q.shape[0]):
-        res = balance_frame(
-            q[i], t[i], heights[i, 0], heights[i, 1], imu[i, 0], imu[i, 1], has_imu, com[i], anc[i], st, bp, scr
-        )
+        face = heights[i, 2] if heights.shape[1] > 3 else 0.0
+        edge = heights[i, 3] if heights.shape[1] > 3 else 0.0
+        res = balance_frame(q[i], t[i], heights[i, 0], heights[i, 1], face, edge, imu[i, 0], imu[i, 1], has_imu,
+                            com[i], anc[i], st, bp, scr)  # fmt: skip
         store(outs, i, res)

@@ -146,7 +146,7 @@ class Pipeline:
             return self._one
         n, k = self.robot.n, len(self._want)
         out = (np.empty((T, 20, 3)), np.empty((T, 20), np.bool_), np.empty((T, n)), np.empty((T, n)),
-               np.empty((T, n), np.bool_), np.empty((T, 2)), np.empty((T, 3)), np.empty((T, k, 3)))  # fmt: skip
+               np.empty((T, n), np.bool_), np.empty((T, 4)), np.empty((T, 3)), np.empty((T, k, 3)))  # fmt: skip
         bout = (np.empty((T, n)), np.empty((T, n)), np.empty(T, np.int8), np.empty(T, np.int8), np.empty((T, 3)),
                 *(np.empty(T) for _ in range(5)))  # fmt: skip
         if reuse:

@@ -22,6 +22,9 @@ from kinemimic.skeleton import MIRROR_INDEX, Joint
 _MIRROR = tuple(int(j) for j in MIRROR_INDEX)
 _HC, _SC = int(Joint.HIP_CENTER), int(Joint.SHOULDER_CENTER)
 _AL, _AR = int(Joint.ANKLE_LEFT), int(Joint.ANKLE_RIGHT)
+_SHL, _SHR = int(Joint.SHOULDER_LEFT), int(Joint.SHOULDER_RIGHT)
+_HPL, _HPR = int(Joint.HIP_LEFT), int(Joint.HIP_RIGHT)
+_LEGS = (int(Joint.KNEE_LEFT), int(Joint.KNEE_RIGHT), _AL, _AR)
 
 #: the up estimator's state: up (x, y, z), time of the last frame, started (0/1)
 UP_STATE_SIZE = 5
@@ -68,9 +71,9 @@ def _balance_one(i, q, t, heights, com, anc, limited, lower, upper, bal, scr):
     n = row.shape[0]
     for j in range(n):
         row[j] = q[i, j]
-    res = balance_frame(
-        row, t[i], heights[i, 0], heights[i, 1], imu[i, 0], imu[i, 1], has_imu, com[i], anc[i], st, bp, scr
-    )
+    h = heights[i]
+    res = balance_frame(row, t[i], h[0], h[1], h[2], h[3], imu[i, 0], imu[i, 1], has_imu, com[i], anc[i], st, bp,
+                        scr)  # fmt: skip
     store(bout[2:], i, res)
     for j in range(n):
         x = min(max(row[j], lower[j]), upper[j])
@@ -81,10 +84,19 @@ def _balance_one(i, q, t, heights, com, anc, limited, lower, upper, bal, scr):
 
 @njit(cache=True)
 def _heights(pm, t, tau, up_st, out):
-    """The operator's ankle heights (left, right) along the estimated up into out (2,)."""
+    """The operator's ankle heights (left, right) along the estimated up, how far the body is turned from the
+    sensor (rad: the shoulders' and hips' lines against the sensor's x axis, across the depth) and how near the
+    legs are to the side of the view (the largest |x| / depth of knees and ankles) into out (4,)."""
     ux, uy, uz = up_frame(pm, t, tau, up_st)
     out[0] = pm[_AL, 0] * ux + pm[_AL, 1] * uy + pm[_AL, 2] * uz
     out[1] = pm[_AR, 0] * ux + pm[_AR, 1] * uy + pm[_AR, 2] * uz
+    ax = pm[_SHL, 0] - pm[_SHR, 0] + pm[_HPL, 0] - pm[_HPR, 0]
+    az = pm[_SHL, 2] - pm[_SHR, 2] + pm[_HPL, 2] - pm[_HPR, 2]
+    out[2] = math.atan2(abs(az), abs(ax))
+    e = 0.0
+    for j in _LEGS:
+        e = max(e, abs(pm[j, 0]) / max(pm[j, 2], 0.3))
+    out[3] = e
 
 
 @njit(cache=True)
@@ -118,7 +130,8 @@ def front_frames(P, t, mirror, cfg, state, out, bal):
     """Every stage before balance for each frame of P (T, 20, 3) at times t (T,): gated positions ``out_pg``,
     rejected joints ``out_mask`` (T, 20), retargeted angles ``out_raw`` (T, n), filtered and limited angles
     ``out_q`` (T, n), where a limit bit ``out_limited`` (T, n), the operator's ankle heights (left, right) along
-    the estimated up ``out_heights`` (T, 2), and at ``out_q`` the robot's COM ``out_com`` (T, 3) and the anchors
+    the estimated up, the body's turn from the sensor and the legs' nearness to the view's side ``out_heights``
+    (T, 4) (:func:`_heights`), and at ``out_q`` the robot's COM ``out_com`` (T, 3) and the anchors
     of joints ``want`` ``out_anc`` (T, k, 3) (``fk``: ``RobotModel.fk_params``). Returns the number of rejected
     joints. ``cfg``, ``state`` and ``out`` are tuples in :data:`CFG`, :data:`STATE` and :data:`OUT` order;
     with ``bal`` (:data:`BAL`) on, each frame then goes through the balance stage, the limits and the
