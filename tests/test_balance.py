@@ -431,3 +431,35 @@ def test_recordings_that_fell_on_legs_the_sensor_lost_stand(shared: Path) -> Non
         now = simulate_motion(Pipeline(ROBOT).run(seq).motion, ROBOT, seed=0)
         assert before.fell, path.name
         assert not now.fell, (path.name, now.summary())
+
+
+@pytest.mark.slow
+def test_on_one_foot_the_body_turns_over_it_slowly_and_the_carry_stands(shared: Path) -> None:
+    """UTKinect s05 lifts a knee while turning: the imitated support hip yaws by some 40° in half a second, the
+    body spinning over the one foot, and the robot fell. On one foot the support hip's yaw now changes at most
+    ``support_yaw_rate_deg_s`` (20°/s), and it stands."""
+    from kinemimic.sources import load
+
+    seq = load(shared / "data" / "utkinect" / "joints_s05_e01.txt")
+    rate = np.deg2rad(BalanceSettings().support_yaw_rate_deg_s)
+    free = Pipeline(ROBOT, _settings(True, support_yaw_rate_deg_s=None)).run(seq)
+    held = Pipeline(ROBOT).run(seq)
+
+    def yaw_speeds(res) -> np.ndarray:  # type: ignore[no-untyped-def]
+        """The support hip yaw's speed (rad/s) on frames well into single support (the swing foot released)."""
+        t, sup = res.motion.t, res.balance.support
+        out = []
+        for i in range(1, len(t)):
+            start = np.searchsorted(t, t[i] - 0.8)
+            if sup[i] != 0 and (sup[start : i + 1] == sup[i]).all():
+                j = ROBOT.joint_names.index(("l_" if sup[i] == 1 else "r_") + "hip_yaw")
+                out.append(abs(res.motion.q[i, j] - res.motion.q[i - 1, j]) / (t[i] - t[i - 1]))
+        return np.array(out)
+
+    v_free, v_held = yaw_speeds(free), yaw_speeds(held)
+    assert len(v_held) > 20
+    assert v_free.max() > 2.0 * rate
+    assert v_held.max() <= rate * 1.001
+    assert simulate_motion(free.motion, ROBOT, seed=0).fell
+    rep = simulate_motion(held.motion, ROBOT, seed=0)
+    assert not rep.fell, rep.summary()

@@ -83,6 +83,10 @@ Beyond the paper's sketch:
   UTKinect whole sequences in 14 of 60 without it, 0 and 6 with it; at 35–55° 0 and 7, at 45–65° 1 and 5,
   so the latest onset, which stills the fewest frames, is the default (the raw trust is below 1 in 2% of
   MSRC-12's frames, whose kicks turn the hips, 15% of UTKinect's and 9% of MSR Action3D's).
+- **On one foot, a planted foot too** (``support_yaw_rate_deg_s``, 20°/s): once the swing foot is released,
+  the support hip's yaw (the body turning over the one foot) changes at most that fast. An operator who
+  lifts a knee while turning (UTKinect s05) yawed the robot's support hip by 40° in half a second, and it
+  fell on each of three backlash draws; held, it stands on each.
 
 No iterations: every step is a few vector products. The per-frame mathematics is compiled
 (:mod:`kinemimic.balance_kernel`); this module holds the settings, the state and the driver.
@@ -129,6 +133,8 @@ class BalanceSettings:
     against the sensor's x axis) or the knees and ankles near the side of the view across ``trust_edge``
     (|x| / depth), at ``trust_rate_s[0]`` per second, and returns at ``trust_rate_s[1]``; below 1 the legs
     follow the imitation at trust² × ``trust_follow_hz`` per second, and at 0 they stand still.
+    ``support_yaw_rate_deg_s``: on one foot (the swing foot released), the fastest the support hip may yaw
+    (None: freely).
     """
 
     enabled: bool = True
@@ -154,6 +160,7 @@ class BalanceSettings:
     trust_edge: tuple[float, float] = (0.45, 0.55)
     trust_rate_s: tuple[float, float] = (4.0, 1.0)
     trust_follow_hz: float = 10.0
+    support_yaw_rate_deg_s: float | None = 20.0
 
 
 @dataclass(frozen=True)
@@ -237,6 +244,7 @@ class Balancer:
             (1.0 if s.trust_legs else 0.0, float(np.deg2rad(s.trust_face_deg[0])),
              float(np.deg2rad(s.trust_face_deg[1])), float(s.trust_edge[0]), float(s.trust_edge[1]),
              float(s.trust_rate_s[0]), float(s.trust_rate_s[1]), float(s.trust_follow_hz)),
+            float(np.deg2rad(s.support_yaw_rate_deg_s)) if s.support_yaw_rate_deg_s is not None else 0.0,
         )  # fmt: skip
         assert len(self.params) == len(balance_kernel.PARAMS)
 

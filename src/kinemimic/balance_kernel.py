@@ -65,7 +65,7 @@ PARAMS = (
     "leg_idx", "leg_w", "leg_lo", "leg_hi", "leg_t0", "leg_s0", "leg_n0", "leg_L", "single_on", "single_off",
     "debounce", "baseline_tau", "handover", "release_at", "max_drop", "drop_fade", "inset_m", "ball_radius",
     "center_com", "sole_hl", "sole_hw", "single_max_flex", "leg_rate", "max_step", "standing", "fk", "anc_ids",
-    "stance_rate", "stance_yaw_rate", "feet_gap", "trust",
+    "stance_rate", "stance_yaw_rate", "feet_gap", "trust", "support_yaw_rate",
 )  # fmt: skip
 # where the helpers below find their settings in that tuple
 _LEG_L, _CENTER_COM, _SOLE_HW, _FK, _ANC_IDS, _STANCE_RATE, _STANCE_YAW_RATE, _FEET_GAP = (
@@ -201,7 +201,7 @@ def balance_frame(q_row, t_i, h_l, h_r, face, edge, imu_r, imu_p, has_imu, com_r
     (leg_idx, leg_w, leg_lo, leg_hi, leg_t0, leg_s0, leg_n0, leg_L, single_on, single_off, debounce,
      baseline_tau, handover, release_at, max_drop, drop_fade, inset_m, ball_radius, center_com, sole_hl, sole_hw,
      single_max_flex, leg_rate, max_step, standing, fk, anc_ids, stance_rate, _, _,
-     trust_p) = bp  # fmt: skip
+     trust_p, support_yaw_rate) = bp  # fmt: skip
     ank, hip, dhat, D, D0, Lk = scr[0], scr[1], scr[2], scr[3], scr[4], scr[5]
     drop_last = st[S_DROP_T] if not math.isnan(st[S_DROP_T]) else t_i
     # ---- support phase (the operator's feet heights, baseline, debounce, hysteresis, handover)
@@ -303,6 +303,16 @@ def balance_frame(q_row, t_i, h_l, h_r, face, edge, imu_r, imu_p, has_imu, com_r
                 _set(anc_row, 2 * k + 1, add(h_k, vrot(leg_w[k, 0], dy, sub(v3(anc_row[2 * k + 1]), h_k))))
         if _plant(q_row, dt, released, com_row, anc_row, st, bp) or yawed:
             _fk(q_row, bp, scr, com_row, anc_row)
+        if released and support_yaw_rate > 0.0 and not math.isnan(st[S_QPREV]):
+            # on one foot, the body turns over it at most ``support_yaw_rate`` (a planted foot as well)
+            ks = 0 if wl > wr else 1
+            jy = leg_idx[ks][0]
+            prev = st[S_QPREV + 6 * ks]
+            lim = support_yaw_rate * dt
+            y = min(max(q_row[jy], prev - lim), prev + lim)
+            if y != q_row[jy]:
+                q_row[jy] = y
+                _fk(q_row, bp, scr, com_row, anc_row)
 
     # ---- the feet, their legs' lengths
     c = v3(com_row)
