@@ -116,7 +116,10 @@ def test_serial_sink_into_the_virtual_robot_with_noise_and_a_replug(
     assert got["replug_index"].tolist() and vr.replugs == 1
     r = int(got["replug_index"][0])
     assert np.all(np.diff(seq[:r]) == 1) and np.all(np.diff(seq[r:]) == 1)  # the noise lost nothing
-    assert seq[0] == 0 and seq[-1] == 119 and seq[r] > seq[r - 1] + 1  # commands sent while away are gone
+    # commands sent while the device was away are gone, not delivered late: the stream resumes with the newest
+    # pose, past every skipped one (how many were skipped depends on when the link noticed the hang-up)
+    skipped = sink.report()["skipped_while_disconnected"]
+    assert seq[0] == 0 and seq[-1] == 119 and seq[r] - seq[r - 1] - 1 >= skipped
     for s, q in zip(seq, got["q"], strict=True):
         np.testing.assert_allclose(q, expected_q(servo_map, sent[s]), atol=QUANTUM_RAD)
     assert sink.report()["reconnects"] == 1
