@@ -134,7 +134,7 @@ class BalanceSettings:
     (|x| / depth), at ``trust_rate_s[0]`` per second, and returns at ``trust_rate_s[1]``; below 1 the legs
     follow the imitation at trust² × ``trust_follow_hz`` per second, and at 0 they stand still.
     ``support_yaw_rate_deg_s``: on one foot (the swing foot released), the fastest the support hip may yaw
-    (None: freely).
+    (None: freely; with the stance rates on, as it is part of the planted stance).
     """
 
     enabled: bool = True

@@ -213,14 +213,15 @@ def balance_frame(q_row, t_i, h_l, h_r, face, edge, imu_r, imu_p, has_imu, com_r
     # as the trust falls (fast) the robot's legs follow the imitation ever more slowly and stop, until it
     # returns (slowly); no single support starts without it
     trusted = 1.0
-    if trust_p[0] > 0.0:
-        raw = min(1.0 - _smooth01((face - trust_p[1]) / (trust_p[2] - trust_p[1])),
-                  1.0 - _smooth01((edge - trust_p[3]) / (trust_p[4] - trust_p[3])))  # fmt: skip
+    trust_on, face_lo, face_hi, edge_lo, edge_hi, trust_fall, trust_rise, follow_hz = trust_p
+    if trust_on > 0.0:
+        raw = min(1.0 - _smooth01((face - face_lo) / (face_hi - face_lo)),
+                  1.0 - _smooth01((edge - edge_lo) / (edge_hi - edge_lo)))  # fmt: skip
         if math.isnan(st[S_TRUST]):
             st[S_TRUST] = raw
-        st[S_TRUST] += min(max(raw - st[S_TRUST], -trust_p[5] * dt), trust_p[6] * dt)
+        st[S_TRUST] += min(max(raw - st[S_TRUST], -trust_fall * dt), trust_rise * dt)
         trusted = st[S_TRUST]
-        follow = 1.0 if trusted >= 1.0 else min(trusted * trusted * trust_p[7] * dt, 1.0)
+        follow = 1.0 if trusted >= 1.0 else min(trusted * trusted * follow_hz * dt, 1.0)
         for k in range(2):
             for j in range(6):
                 jj = leg_idx[k][j]
