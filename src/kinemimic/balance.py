@@ -87,6 +87,19 @@ Beyond the paper's sketch:
   the support hip's yaw (the body turning over the one foot) changes at most that fast. An operator who
   lifts a knee while turning (UTKinect s05) yawed the robot's support hip by 40° in half a second, and it
   fell on each of three backlash draws; held, it stands on each.
+- **A high swing foot comes down first** (``land_lift_m``, off by default): UTKinect s03 e02 stands on one leg
+  with the other raised far behind and then bends to pick something up. Single support ended with the robot's
+  swing foot some 130 mm up; as the weight went back, the support leg crouched (to 90° of knee) to reach it
+  down, still on one foot, and the robot fell on every draw. With ``land_lift_m`` set, single support that
+  ends with the swing foot higher than that (along the support foot → COM line) stays on that foot while both
+  legs go to the standing pose at ``land_hz`` (the support leg straight, the pelvis level, the swing foot
+  under its hip); once the foot is below ``land_lift_m`` (or the legs within ``land_done_deg`` of standing)
+  the weight returns as usual, and the legs catch up with the imitation at ``land_catch_hz`` for at most a
+  second. s03 e02 then stands on all three draws, but s05 e02 fell on all three, 20 s after a landing: its
+  feet, planted side by side instead of 150 mm apart fore and aft where the operator's stood, reach a later
+  lift from another stance, and it toppled there (live, with the skeleton interpolated at 50 Hz, it falls
+  at that lift without the landing too). Three draws of MSRC-12 and UTKinect whole sequences: 0 / 3 falls
+  with it, 0 / 3 without, so it stays off until the stance after a landing is settled.
 
 No iterations: every step is a few vector products. The per-frame mathematics is compiled
 (:mod:`kinemimic.balance_kernel`); this module holds the settings, the state and the driver.
@@ -135,6 +148,10 @@ class BalanceSettings:
     follow the imitation at trust² × ``trust_follow_hz`` per second, and at 0 they stand still.
     ``support_yaw_rate_deg_s``: on one foot (the swing foot released), the fastest the support hip may yaw
     (None: freely; with the stance rates on, as it is part of the planted stance).
+    ``land_lift_m``: single support that ends with the swing foot higher than this stays on one foot while both
+    legs go to the standing pose (at ``land_hz``, first order) until the foot is below it or the legs are
+    within ``land_done_deg`` of standing; the legs then catch up with the imitation at ``land_catch_hz`` (None:
+    at once) for at most a second. None (the default) turns the landing off.
     """
 
     enabled: bool = True
@@ -161,6 +178,10 @@ class BalanceSettings:
     trust_rate_s: tuple[float, float] = (4.0, 1.0)
     trust_follow_hz: float = 10.0
     support_yaw_rate_deg_s: float | None = 20.0
+    land_lift_m: float | None = None
+    land_hz: float = 2.0
+    land_done_deg: float = 3.0
+    land_catch_hz: float | None = 3.0
 
 
 @dataclass(frozen=True)
@@ -245,6 +266,8 @@ class Balancer:
              float(np.deg2rad(s.trust_face_deg[1])), float(s.trust_edge[0]), float(s.trust_edge[1]),
              float(s.trust_rate_s[0]), float(s.trust_rate_s[1]), float(s.trust_follow_hz)),
             float(np.deg2rad(s.support_yaw_rate_deg_s)) if s.support_yaw_rate_deg_s is not None else 0.0,
+            (float(s.land_lift_m or 0.0), float(s.land_hz), float(np.deg2rad(s.land_done_deg)),
+             float(s.land_catch_hz or 0.0)),
         )  # fmt: skip
         assert len(self.params) == len(balance_kernel.PARAMS)
 

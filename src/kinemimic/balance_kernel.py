@@ -22,13 +22,19 @@ from kinemimic.vec import rotate as vrot
 # updated, then the last commanded leg joints (left leg's six, right leg's six; NaN before the first frame), then
 # the planted stance: the left ankle from the right one across the ground plane (two coordinates) and the feet's
 # relative yaw (NaN: none yet), then how far the operator's legs are trusted (NaN: not yet) and the legs'
-# joints last followed from them (left six, right six)
+# joints last followed from them (left six, right six), then whether a high swing foot is being brought down
+# (1), whether it has been (1, until back on both feet), the swing foot's height last frame, and whether the
+# legs are still catching up with the imitation after a landing (1; for each flag 0 or NaN: no)
 S_SUPPORT, S_WL, S_WR, S_T, S_BASE, S_WANT, S_PEND, S_DROP_L, S_DROP_R, S_DROP_T = range(10)
 S_QPREV = 10
 S_STANCE = 22
 S_TRUST = 25
 S_HELD = 26
-STATE_SIZE = 38
+S_LAND = 38
+S_LANDED = 39
+S_LIFT = 40
+S_CATCH = 41
+STATE_SIZE = 42
 DOUBLE, LEFT, RIGHT = 0, 1, 2
 STABLE, LIMIT, CORRECTED = 0, 1, 2
 
@@ -65,7 +71,7 @@ PARAMS = (
     "leg_idx", "leg_w", "leg_lo", "leg_hi", "leg_t0", "leg_s0", "leg_n0", "leg_L", "single_on", "single_off",
     "debounce", "baseline_tau", "handover", "release_at", "max_drop", "drop_fade", "inset_m", "ball_radius",
     "center_com", "sole_hl", "sole_hw", "single_max_flex", "leg_rate", "max_step", "standing", "fk", "anc_ids",
-    "stance_rate", "stance_yaw_rate", "feet_gap", "trust", "support_yaw_rate",
+    "stance_rate", "stance_yaw_rate", "feet_gap", "trust", "support_yaw_rate", "land",
 )  # fmt: skip
 # where the helpers below find their settings in that tuple
 _LEG_L, _CENTER_COM, _SOLE_HW, _FK, _ANC_IDS, _STANCE_RATE, _STANCE_YAW_RATE, _FEET_GAP = (
@@ -201,7 +207,7 @@ def balance_frame(q_row, t_i, h_l, h_r, face, edge, imu_r, imu_p, has_imu, com_r
     (leg_idx, leg_w, leg_lo, leg_hi, leg_t0, leg_s0, leg_n0, leg_L, single_on, single_off, debounce,
      baseline_tau, handover, release_at, max_drop, drop_fade, inset_m, ball_radius, center_com, sole_hl, sole_hw,
      single_max_flex, leg_rate, max_step, standing, fk, anc_ids, stance_rate, _, _,
-     trust_p, support_yaw_rate) = bp  # fmt: skip
+     trust_p, support_yaw_rate, land_p) = bp  # fmt: skip
     ank, hip, dhat, D, D0, Lk = scr[0], scr[1], scr[2], scr[3], scr[4], scr[5]
     drop_last = st[S_DROP_T] if not math.isnan(st[S_DROP_T]) else t_i
     # ---- support phase (the operator's feet heights, baseline, debounce, hysteresis, handover)
@@ -214,6 +220,8 @@ def balance_frame(q_row, t_i, h_l, h_r, face, edge, imu_r, imu_p, has_imu, com_r
     # returns (slowly); no single support starts without it
     trusted = 1.0
     trust_on, face_lo, face_hi, edge_lo, edge_hi, trust_fall, trust_rise, follow_hz = trust_p
+    land_lift, land_hz, land_done, land_catch_hz = land_p
+    follow = 1.0
     if trust_on > 0.0:
         raw = min(1.0 - _smooth01((face - face_lo) / (face_hi - face_lo)),
                   1.0 - _smooth01((edge - edge_lo) / (edge_hi - edge_lo)))  # fmt: skip
@@ -222,20 +230,43 @@ def balance_frame(q_row, t_i, h_l, h_r, face, edge, imu_r, imu_p, has_imu, com_r
         st[S_TRUST] += min(max(raw - st[S_TRUST], -trust_fall * dt), trust_rise * dt)
         trusted = st[S_TRUST]
         follow = 1.0 if trusted >= 1.0 else min(trusted * trusted * follow_hz * dt, 1.0)
+    # ---- landing: a swing foot lifted high comes down, still on one foot, with both legs going to the standing
+    # pose (the support leg straight, the pelvis level), before the weight returns to both feet; the legs then
+    # catch up with the imitation at ``land_catch_hz``
+    landing = land_lift > 0.0 and st[S_LAND] > 0.0
+    catching = land_catch_hz > 0.0 and st[S_CATCH] > 0.0 and not landing
+    if trust_on > 0.0 or land_lift > 0.0:
+        f_land = min(land_hz * dt, 1.0)
+        f_k = min(follow, land_catch_hz * dt) if catching else follow
+        gap = 0.0
         for k in range(2):
             for j in range(6):
                 jj = leg_idx[k][j]
                 h = st[S_HELD + 6 * k + j]
-                h = q_row[jj] if (follow >= 1.0 or math.isnan(h)) else h + follow * (q_row[jj] - h)
+                if landing:
+                    h = standing[jj] if math.isnan(h) else h + f_land * (standing[jj] - h)
+                    gap = max(gap, abs(standing[jj] - h))
+                else:
+                    h = q_row[jj] if (f_k >= 1.0 or math.isnan(h)) else h + f_k * (q_row[jj] - h)
+                    gap = max(gap, abs(q_row[jj] - h))
                 st[S_HELD + 6 * k + j] = h
                 q_row[jj] = h
-        if follow < 1.0:
+        if landing or f_k < 1.0:
             _fk(q_row, bp, scr, com_row, anc_row)
+        if landing and (st[S_LIFT] < land_lift or gap < land_done):
+            # the swing foot is low (or the legs stand): the weight returns to both feet as usual, and the legs
+            # catch up with the imitation for at most a second
+            st[S_LAND] = 0.0
+            st[S_LANDED] = 1.0
+            st[S_CATCH] = 1.0
+        elif catching:
+            st[S_CATCH] = 0.0 if gap < land_done else st[S_CATCH] - dt
     dh = h_l - h_r
     if math.isnan(st[S_BASE]):
         st[S_BASE] = min(max(dh, -single_off), single_off)
     d = dh - st[S_BASE]
     sup = int(st[S_SUPPORT])
+    wl_now, wr_now = st[S_WL], st[S_WR]
     if sup == DOUBLE:
         if abs(d) < single_off:
             st[S_BASE] += min(dt / baseline_tau, 1.0) * d
@@ -252,6 +283,8 @@ def balance_frame(q_row, t_i, h_l, h_r, face, edge, imu_r, imu_p, has_imu, com_r
         st[S_WANT] = want
         if want != DOUBLE and st[S_PEND] >= debounce:
             sup = want
+    elif st[S_LAND] > 0.0:
+        pass
     elif (
         (sup == RIGHT and d < single_off)
         or (sup == LEFT and d > -single_off)
@@ -259,11 +292,17 @@ def balance_frame(q_row, t_i, h_l, h_r, face, edge, imu_r, imu_p, has_imu, com_r
         # operator bends down, and a robot crouched on one leg topples)
         or _flexion(q_row, leg_idx, leg_lo, leg_hi, 0 if sup == LEFT else 1) > 2.0 * single_max_flex
         or trusted < 0.5
+        or st[S_LANDED] > 0.0
     ):
-        # back on both feet: the next lift must again be held ``debounce`` before single support
-        sup = DOUBLE
-        st[S_WANT] = DOUBLE
-        st[S_PEND] = 0.0
+        if land_lift > 0.0 and st[S_LANDED] <= 0.0 and st[S_LIFT] > land_lift and max(wl_now, wr_now) >= 1.0:
+            # the swing foot is high: it comes down first (above), still on one foot
+            st[S_LAND] = 1.0
+        else:
+            # back on both feet: the next lift must again be held ``debounce`` before single support
+            sup = DOUBLE
+            st[S_WANT] = DOUBLE
+            st[S_PEND] = 0.0
+            st[S_LANDED] = 0.0
     st[S_SUPPORT] = sup
     rate = dt / max(handover, 1e-6)
     tl = 1.0 if sup == LEFT else 0.0
@@ -327,12 +366,18 @@ def balance_frame(q_row, t_i, h_l, h_r, face, edge, imu_r, imu_p, has_imu, com_r
         _set(dhat, k, (dv[0] / D0[k], dv[1] / D0[k], dv[2] / D0[k]))
     a_l0 = v3(ank[0])
     a_r0 = v3(ank[1])
+    w_single = max(wl, wr)
     if center_com:
         v0 = unit(sub(c, scale(add(a_l0, a_r0), 0.5)))
     else:
         v0 = (0.0, 0.0, 1.0)
     lift_l = dot(sub(a_l0, a_r0), v0)
-    w_single = max(wl, wr)
+    st[S_LIFT] = 0.0
+    if w_single > 0.0:
+        # the swing foot's height above the support sole, along the direction from that foot to the COM (the
+        # V the ankles turn to on one foot)
+        h_s = dot(sub(a_l0, a_r0), unit(sub(c, a_l0 if wl > wr else a_r0)))
+        st[S_LIFT] = h_s if wr > wl else -h_s
     rel = release_at
     for k in range(2):
         o = 1 - k
