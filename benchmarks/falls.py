@@ -1,9 +1,11 @@
 """Falls table: every shared recording retargeted with balance on and off and replayed in MuJoCo physics.
 
 Run: ``python benchmarks/falls.py [--datasets msrc12,utkinect,msr-action3d] [--robot mbot] [--seeds 0,1,2]
-[--json OUT]``; ``--balance '{"handover_s": 0.8}'`` overrides BalanceSettings fields (JSON) for the balance-on
-run. Each seed is one draw of the servos' backlash; with several, the falls columns give the falls per seed and
-the margins and fidelity are the first seed's.
+[--json OUT] [--rate HZ]``; ``--balance '{"handover_s": 0.8}'`` overrides BalanceSettings fields (JSON) for the
+balance-on run; ``--rate 50`` resamples each recording to the live loop's rate first (positions interpolated
+between frames, as the loop does; UTKinect's whole sequences keep only 5-8 frames a second). Each seed is one
+draw of the servos' backlash; with several, the falls columns give the falls per seed and the margins and
+fidelity are the first seed's.
 """
 
 from __future__ import annotations
@@ -24,8 +26,9 @@ def _med(rows: list[dict], key: str, field: str) -> float:
     return float(np.median(v)) if v else float("nan")
 
 
-def one(job: tuple[str, str, str, str, str, list[int]]) -> dict:
-    """One recording ``(dataset, path, robot, mode, balance JSON, seeds)`` with balance on and off."""
+def one(job: tuple[str, str, str, str, str, list[int], float]) -> dict:
+    """One recording ``(dataset, path, robot, mode, balance JSON, seeds, rate)`` with balance on and off (rate
+    0: as recorded)."""
     from kinemimic.balance import BalanceSettings
     from kinemimic.metrics import fidelity
     from kinemimic.pipeline import Pipeline, PipelineSettings
@@ -33,9 +36,11 @@ def one(job: tuple[str, str, str, str, str, list[int]]) -> dict:
     from kinemimic.sim import simulate_motion
     from kinemimic.sources import load
 
-    ds, path, robot_name, mode, balance, seeds = job
+    ds, path, robot_name, mode, balance, seeds, rate = job
     robot = RobotModel.load(robot_name)
     seq = load(path)
+    if rate > 0:
+        seq = seq.resampled(rate)
     row: dict = {"dataset": ds, "file": Path(path).name, "frames": len(seq)}
     for bal in (True, False):
         kw = json.loads(balance) if bal else {}
@@ -70,7 +75,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--balance", default="{}", help="BalanceSettings fields (JSON) for the balance-on run")
     ap.add_argument("--seeds", default="0", help="backlash draws, comma-separated")
     ap.add_argument("--jobs", type=int, default=2, help="recordings processed at once")
+    ap.add_argument("--rate", type=float, default=0.0, help="resample every recording to this rate, Hz (0: as is)")
     args = ap.parse_args(argv)
+    if args.rate < 0:
+        print(f"falls: --rate must be >= 0, got {args.rate}", file=sys.stderr)
+        return 2
     root = shared_dir()
     if root is None:
         print("shared data folder not found", file=sys.stderr)
@@ -82,7 +91,7 @@ def main(argv: list[str] | None = None) -> int:
         files = sorted((root / "data" / ds).glob(patterns[ds]))
         if args.limit:
             files = files[: args.limit]
-        jobs += [(ds, str(f), args.robot, args.mode, args.balance, seeds) for f in files]
+        jobs += [(ds, str(f), args.robot, args.mode, args.balance, seeds, args.rate) for f in files]
     rows = []
     t0 = time.perf_counter()
     with Pool(args.jobs) as pool:

@@ -466,16 +466,17 @@ def test_on_one_foot_the_body_turns_over_it_slowly_and_the_carry_stands(shared: 
 
 
 @pytest.mark.slow
-def test_landing_brings_a_high_swing_foot_down_before_the_weight_returns_and_the_pick_up_stands(shared: Path) -> None:
+def test_a_high_swing_foot_comes_down_before_the_weight_returns_and_the_pick_up_stands(shared: Path) -> None:
     """UTKinect s03 e02 stands on one leg with the other raised far behind, then bends to pick something up.
-    Without the landing (off by default) the weight goes back to both feet with the raised foot still some
+    Without the landing the weight goes back to both feet with the raised foot still some
     100 mm up, the support leg crouches deep to reach it down, and the robot falls. With it the foot comes down
     first (both legs to the standing pose, still on one foot): wherever single support ends, the swing foot is
     within ``land_lift_m`` of the ground, and the robot stands."""
     from kinemimic.sources import load
 
     seq = load(shared / "data" / "utkinect" / "joints_s03_e02.txt")
-    lift_max = 0.03
+    lift_max = BalanceSettings().land_lift_m
+    assert lift_max is not None
 
     def lifts_at_handback(res) -> np.ndarray:  # type: ignore[no-untyped-def]
         """The swing ankle's height above the support ankle, along support ankle → COM, where single support ends."""
@@ -488,8 +489,8 @@ def test_landing_brings_a_high_swing_foot_down_before_the_weight_returns_and_the
         swing = np.where(support_left[:, None], anc[:, 1], anc[:, 0])
         return dot(swing - foot, normalize(com - foot))
 
-    before = Pipeline(ROBOT).run(seq)
-    now = Pipeline(ROBOT, _settings(True, land_lift_m=lift_max)).run(seq)
+    before = Pipeline(ROBOT, _settings(True, land_lift_m=None)).run(seq)
+    now = Pipeline(ROBOT).run(seq)
     assert lifts_at_handback(before).max() > 2.0 * lift_max
     assert len(lifts_at_handback(now)) > 0
     # (measured here on the commanded pose, after the legs' rate limit; the stage measures it before)

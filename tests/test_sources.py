@@ -832,3 +832,22 @@ def test_bvh_reads_fast(data: Path) -> None:
     t0 = time.perf_counter()
     bvh.load(data / "bvh" / "test_mocapbank.bvh")
     assert time.perf_counter() - t0 < 1.0
+
+
+def test_resampled_interpolates_between_the_recorded_frames() -> None:
+    """A body moving at constant velocity, recorded at irregular times with an untracked frame: resampled to
+    50 Hz, every frame lies on the line at its own time, spans the tracked frames, and says its new rate."""
+    t = np.array([0.0, 0.2, 0.3, 0.5, 0.9, 1.0])
+    v = np.linspace(-1.0, 1.0, 60).reshape(20, 3)
+    pos = np.array([v * ti + 0.5 for ti in t])
+    state = np.full((len(t), 20), TRACKED, np.int8)
+    state[-1] = NOT_TRACKED
+    seq = SkeletonSequence(t, pos, state, {"fps": 5.0})
+    r = seq.resampled(50.0)
+    assert r.fps == 50.0
+    assert np.allclose(np.diff(r.t), 0.02)
+    assert r.t[0] == 0.0 and abs(r.t[-1] - 0.9) < 1e-9
+    assert np.allclose(r.positions, v[None] * r.t[:, None, None] + 0.5)
+    assert r.tracked.all()
+    with pytest.raises(ValueError, match="rate_hz"):
+        seq.resampled(0.0)

@@ -178,7 +178,7 @@ class BalanceSettings:
     trust_rate_s: tuple[float, float] = (4.0, 1.0)
     trust_follow_hz: float = 10.0
     support_yaw_rate_deg_s: float | None = 20.0
-    land_lift_m: float | None = None
+    land_lift_m: float | None = 0.03
     land_hz: float = 2.0
     land_done_deg: float = 3.0
     land_catch_hz: float | None = 3.0

@@ -199,6 +199,21 @@ class SkeletonSequence:
         m = self.tracked
         return SkeletonSequence(self.t[m], self.positions[m], self.state[m], self.source, self.body_id)
 
+    def resampled(self, rate_hz: float) -> SkeletonSequence:
+        """The tracked frames at ``rate_hz``, from the first to the last: each new frame's positions linearly
+        interpolated between the two recorded frames around it (as the live loop does between its two newest),
+        its tracking states the earlier one's; ``source["fps"]`` is the new rate."""
+        if not rate_hz > 0:
+            raise ValueError(f"SkeletonSequence.resampled: rate_hz must be > 0, got {rate_hz}")
+        seq = self.only_tracked()
+        if len(seq) < 2:
+            raise ValueError("SkeletonSequence.resampled needs at least two tracked frames")
+        t = seq.t[0] + np.arange(int(np.floor((seq.t[-1] - seq.t[0]) * rate_hz + 1e-9)) + 1) / rate_hz
+        j = np.clip(np.searchsorted(seq.t, t, side="right") - 1, 0, len(seq) - 2)
+        w = np.clip((t - seq.t[j]) / (seq.t[j + 1] - seq.t[j]), 0.0, 1.0)[:, None, None]
+        pos = (1.0 - w) * seq.positions[j] + w * seq.positions[j + 1]
+        return SkeletonSequence(t, pos, seq.state[j], {**self.source, "fps": float(rate_hz)}, self.body_id)
+
     @staticmethod
     def from_frames(frames: list[Skeleton], source: Mapping[str, Any] | None = None) -> SkeletonSequence:
         if not frames:

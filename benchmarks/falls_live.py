@@ -1,0 +1,69 @@
+"""Falls live: every recording imitated as the runtime does it, one pipeline step per 50 Hz tick on the skeleton
+interpolated between its two newest frames, straight into MuJoCo physics (``simulate_closed_loop``), with the
+simulated IMU fed back or not.
+
+Run: ``python benchmarks/falls_live.py [--datasets msrc12,utkinect] [--seeds 0] [--imu '[[0, 0], [0.03, 0]]']
+[--jobs 2]``. ``--imu`` lists ``[gain, leak]`` pairs (gain 0: no IMU feedback); each is one row. A recording
+ends at its first fall.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from multiprocessing import Pool
+from pathlib import Path
+
+
+def one(job: tuple[str, str, float, float, int]) -> tuple[str, str, bool, float | None]:
+    """One recording ``(dataset, path, gain, leak, seed)`` live: (dataset, file, fell, fall time)."""
+    from kinemimic.pipeline import Pipeline
+    from kinemimic.robot import RobotModel
+    from kinemimic.sim.closed_loop import ImuSettings, simulate_closed_loop
+    from kinemimic.sources import load
+
+    ds, path, gain, leak, seed = job
+    robot = RobotModel.load("mbot")
+    imu = ImuSettings(enabled=gain > 0, gain=gain if gain > 0 else ImuSettings().gain, leak=leak)
+    rep = simulate_closed_loop(load(path), Pipeline(robot), seed=seed, imu=imu)
+    return ds, Path(path).name, rep.fell, rep.fall_time_s
+
+
+def main(argv: list[str] | None = None) -> int:
+    from kinemimic.shared import shared_dir
+
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--datasets", default="msrc12,utkinect")
+    ap.add_argument("--seeds", default="0", help="backlash draws, comma-separated")
+    ap.add_argument("--imu", default="[[0, 0], [0.03, 0]]", help="JSON list of [gain, leak]; gain 0: no IMU")
+    ap.add_argument("--jobs", type=int, default=2)
+    args = ap.parse_args(argv)
+    datasets = args.datasets.split(",")
+    seeds = [int(x) for x in args.seeds.split(",")]
+    try:
+        imus = [(float(g), float(lk)) for g, lk in json.loads(args.imu)]
+    except (ValueError, TypeError) as e:
+        print(f"falls_live: --imu: {e}", file=sys.stderr)
+        return 2
+    root = shared_dir()
+    if root is None:
+        print("falls_live: shared data folder not found", file=sys.stderr)
+        return 2
+    patterns = {"msrc12": "*.csv", "utkinect": "joints_*.txt", "msr-action3d": "*_skeleton3D.txt"}
+    if unknown := [ds for ds in datasets if ds not in patterns]:
+        print(f"falls_live: --datasets: unknown {', '.join(unknown)} (one of {', '.join(patterns)})", file=sys.stderr)
+        return 2
+    files = [(ds, str(p)) for ds in datasets for p in sorted((root / "data" / ds).glob(patterns[ds]))]
+    with Pool(args.jobs) as pool:
+        for gain, leak in imus:
+            rows = pool.map(one, [(ds, p, gain, leak, sd) for sd in seeds for ds, p in files])
+            parts = [f"{ds} {sum(r[2] for r in rows if r[0] == ds)}/{sum(r[0] == ds for r in rows)}" for ds in datasets]
+            label = "no IMU" if gain <= 0 else f"IMU gain {gain} leak {leak}"
+            print(f"{label}: " + " | ".join(parts), flush=True)
+            print("    fell:", " ".join(f"{r[1]}@{r[3]:.1f}s" for r in rows if r[2]), flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
