@@ -87,19 +87,19 @@ Beyond the paper's sketch:
   the support hip's yaw (the body turning over the one foot) changes at most that fast. An operator who
   lifts a knee while turning (UTKinect s05) yawed the robot's support hip by 40° in half a second, and it
   fell on each of three backlash draws; held, it stands on each.
-- **A high swing foot comes down first** (``land_lift_m``, off by default): UTKinect s03 e02 stands on one leg
-  with the other raised far behind and then bends to pick something up. Single support ended with the robot's
-  swing foot some 130 mm up; as the weight went back, the support leg crouched (to 90° of knee) to reach it
-  down, still on one foot, and the robot fell on every draw. With ``land_lift_m`` set, single support that
-  ends with the swing foot higher than that (along the support foot → COM line) stays on that foot while both
-  legs go to the standing pose at ``land_hz`` (the support leg straight, the pelvis level, the swing foot
-  under its hip); once the foot is below ``land_lift_m`` (or the legs within ``land_done_deg`` of standing)
-  the weight returns as usual, and the legs catch up with the imitation at ``land_catch_hz`` for at most a
-  second. s03 e02 then stands on all three draws, but s05 e02 fell on all three, 20 s after a landing: its
-  feet, planted side by side instead of 150 mm apart fore and aft where the operator's stood, reach a later
-  lift from another stance, and it toppled there (live, with the skeleton interpolated at 50 Hz, it falls
-  at that lift without the landing too). Three draws of MSRC-12 and UTKinect whole sequences: 0 / 3 falls
-  with it, 0 / 3 without, so it stays off until the stance after a landing is settled.
+- **A high swing foot comes down first** (``land_lift_m``, 30 mm): UTKinect s03 e02 stands on one leg with the
+  other raised far behind and then bends to pick something up. Single support ended with the robot's swing
+  foot some 130 mm up; as the weight went back, the support leg crouched (to 90° of knee) to reach it down,
+  still on one foot, and the robot fell on every draw. Now single support that ends with the swing foot
+  higher than ``land_lift_m`` (along the support foot → COM line) stays on that foot while both legs go to
+  the standing pose at ``land_hz`` (the support leg straight, the pelvis level, the swing foot under its
+  hip); once the foot is below ``land_lift_m`` (or the legs within ``land_done_deg`` of standing) the weight
+  returns as usual, and the legs catch up with the imitation at ``land_catch_hz`` for at most a second. At
+  the recordings' own rates (three draws, MSRC-12 / UTKinect whole sequences) it is even, 0 / 3 falls with
+  and without (s03 e02 stands, s05 e02 falls instead, 20 s after a landing, from a stance planted side by
+  side where the operator's feet were apart). At the live loop's 50 Hz (the recordings resampled), where
+  UTKinect's whole sequences fall far more often than at their own 5–8 frames a second, it takes their falls
+  from 20 to 14 of 60 runs, MSRC-12 staying at 0 of 72.
 
 No iterations: every step is a few vector products. The per-frame mathematics is compiled
 (:mod:`kinemimic.balance_kernel`); this module holds the settings, the state and the driver.
@@ -151,7 +151,7 @@ class BalanceSettings:
     ``land_lift_m``: single support that ends with the swing foot higher than this stays on one foot while both
     legs go to the standing pose (at ``land_hz``, first order) until the foot is below it or the legs are
     within ``land_done_deg`` of standing; the legs then catch up with the imitation at ``land_catch_hz`` (None:
-    at once) for at most a second. None (the default) turns the landing off.
+    at once) for at most a second. None turns the landing off.
     """
 
     enabled: bool = True
