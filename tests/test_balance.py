@@ -468,10 +468,10 @@ def test_on_one_foot_the_body_turns_over_it_slowly_and_the_carry_stands(shared: 
 @pytest.mark.slow
 def test_a_high_swing_foot_comes_down_before_the_weight_returns_and_the_pick_up_stands(shared: Path) -> None:
     """UTKinect s03 e02 stands on one leg with the other raised far behind, then bends to pick something up.
-    Without the landing the weight goes back to both feet with the raised foot still some
-    100 mm up, the support leg crouches deep to reach it down, and the robot falls. With it the foot comes down
-    first (both legs to the standing pose, still on one foot): wherever single support ends, the swing foot is
-    within ``land_lift_m`` of the ground, and the robot stands."""
+    Without the landing the weight goes back to both feet with the raised foot still some 130 mm up, the
+    support leg crouches deep to reach it down, and the robot falls. With it the foot comes down first (both
+    legs to the standing pose, still on one foot): wherever single support ends, the swing foot is within about
+    ``land_lift_m`` of the ground, and the robot stands."""
     from kinemimic.sources import load
 
     seq = load(shared / "data" / "utkinect" / "joints_s03_e02.txt")
