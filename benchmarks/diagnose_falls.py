@@ -14,23 +14,16 @@ from multiprocessing import Pool
 
 import numpy as np
 
-PATTERNS = {
-    "msrc12": "*.csv",
-    "utkinect": "joints_*.txt",
-    "utkinect-seg": "joints_*.txt",
-    "msr-action3d": "*_skeleton3D.txt",
-}
-
 
 def _items(datasets: list[str], files: list[str], limit: int) -> list[tuple[str, str, str]]:
-    from kinemimic.shared import shared_dir
+    from kinemimic.shared import recordings, shared_dir
 
     root = shared_dir()
     assert root is not None
     out = []
     for ds in datasets:
         d = "utkinect" if ds == "utkinect-seg" else ds
-        fs = sorted((root / "data" / d).glob(PATTERNS[ds]))
+        fs = recordings(root, d)
         if files:
             fs = [f for f in fs if any(k in f.name for k in files)]
         if limit:

@@ -64,7 +64,7 @@ def one(job: tuple[str, str, str, str, str, list[int], float]) -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from kinemimic.shared import shared_dir
+    from kinemimic.shared import recordings, shared_dir
 
     ap = argparse.ArgumentParser()
     ap.add_argument("--datasets", default="msrc12,utkinect,msr-action3d")
@@ -85,10 +85,9 @@ def main(argv: list[str] | None = None) -> int:
         print("shared data folder not found", file=sys.stderr)
         return 2
     seeds = [int(x) for x in args.seeds.split(",")]
-    patterns = {"msrc12": "*.csv", "utkinect": "joints_*.txt", "msr-action3d": "*_skeleton3D.txt"}
     jobs = []
     for ds in args.datasets.split(","):
-        files = sorted((root / "data" / ds).glob(patterns[ds]))
+        files = recordings(root, ds)
         if args.limit:
             files = files[: args.limit]
         jobs += [(ds, str(f), args.robot, args.mode, args.balance, seeds, args.rate) for f in files]

@@ -31,7 +31,7 @@ def one(job: tuple[str, str, float, float, int]) -> tuple[str, str, bool, float 
 
 
 def main(argv: list[str] | None = None) -> int:
-    from kinemimic.shared import shared_dir
+    from kinemimic.shared import RECORDINGS, recordings, shared_dir
 
     ap = argparse.ArgumentParser()
     ap.add_argument("--datasets", default="msrc12,utkinect")
@@ -50,11 +50,10 @@ def main(argv: list[str] | None = None) -> int:
     if root is None:
         print("falls_live: shared data folder not found", file=sys.stderr)
         return 2
-    patterns = {"msrc12": "*.csv", "utkinect": "joints_*.txt", "msr-action3d": "*_skeleton3D.txt"}
-    if unknown := [ds for ds in datasets if ds not in patterns]:
-        print(f"falls_live: --datasets: unknown {', '.join(unknown)} (one of {', '.join(patterns)})", file=sys.stderr)
+    if unknown := [ds for ds in datasets if ds not in RECORDINGS]:
+        print(f"falls_live: --datasets: unknown {', '.join(unknown)} (one of {', '.join(RECORDINGS)})", file=sys.stderr)
         return 2
-    files = [(ds, str(p)) for ds in datasets for p in sorted((root / "data" / ds).glob(patterns[ds]))]
+    files = [(ds, str(p)) for ds in datasets for p in recordings(root, ds)]
     with Pool(args.jobs) as pool:
         for gain, leak in imus:
             rows = pool.map(one, [(ds, p, gain, leak, sd) for sd in seeds for ds, p in files])

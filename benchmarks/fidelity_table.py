@@ -17,7 +17,7 @@ def main(argv: list[str] | None = None) -> int:
     from kinemimic.metrics import fidelity
     from kinemimic.pipeline import Pipeline, PipelineSettings
     from kinemimic.robot import RobotModel
-    from kinemimic.shared import shared_dir
+    from kinemimic.shared import RECORDINGS, recordings, shared_dir
     from kinemimic.sources import load
 
     ap = argparse.ArgumentParser()
@@ -28,11 +28,10 @@ def main(argv: list[str] | None = None) -> int:
         print("shared data folder not found", file=sys.stderr)
         return 2
     robot = RobotModel.load(args.robot)
-    patterns = {"msrc12": "*.csv", "utkinect": "joints_*.txt", "msr-action3d": "*_skeleton3D.txt"}
     print("| dataset | mode | frames | fidelity mean (deg) | fidelity p95 (deg) | ms per frame (batch) |")
     print("|---|---|---|---|---|---|")
-    for ds, pat in patterns.items():
-        seqs = [load(f) for f in sorted((root / "data" / ds).glob(pat))]
+    for ds in RECORDINGS:
+        seqs = [load(f) for f in recordings(root, ds)]
         for mode in ("show", "mirror"):
             errs = []
             frames = 0

@@ -11,20 +11,16 @@ import pytest
 from kinemimic.metrics import fidelity
 from kinemimic.pipeline import Pipeline, PipelineSettings
 from kinemimic.robot import RobotModel
+from kinemimic.shared import RECORDINGS, recordings
 from kinemimic.sources import load
 
 ROBOT = RobotModel.load("mbot")
-PATTERNS = {"msrc12": "*.csv", "utkinect": "joints_*.txt", "msr-action3d": "*_skeleton3D.txt"}
-
-
-def _files(shared: Path, ds: str) -> list[Path]:
-    return sorted((shared / "data" / ds).glob(PATTERNS[ds]))
 
 
 @pytest.mark.parametrize("mode", ["show", "mirror"])
-@pytest.mark.parametrize("ds", list(PATTERNS))
+@pytest.mark.parametrize("ds", list(RECORDINGS))
 def test_every_recording_converts(shared: Path, ds: str, mode: str) -> None:
-    files = _files(shared, ds)
+    files = recordings(shared, ds)
     assert files, f"no {ds} files"
     pipe = Pipeline(ROBOT, PipelineSettings().with_mode(mode))
     means = []

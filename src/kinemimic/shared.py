@@ -5,6 +5,14 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+#: the shared skeleton recordings: each dataset's folder under ``data`` and the pattern of its files
+RECORDINGS = {"msrc12": "*.csv", "utkinect": "joints_*.txt", "msr-action3d": "*_skeleton3D.txt"}
+
+
+def recordings(root: Path, dataset: str) -> list[Path]:
+    """The recordings of ``dataset`` (a key of :data:`RECORDINGS`) in the shared folder ``root``, sorted."""
+    return sorted((root / "data" / dataset).glob(RECORDINGS[dataset]))
+
 
 def shared_dir() -> Path | None:
     """The shared data folder, or None when it is absent."""
