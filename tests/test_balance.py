@@ -26,6 +26,11 @@ def _settings(balance: bool = True, **kw: float) -> PipelineSettings:
     return replace(PipelineSettings(), balance=BalanceSettings(enabled=balance, **kw))
 
 
+def _brief_trunk(s: PipelineSettings) -> PipelineSettings:
+    """``s`` with the trunk averaged as briefly as the arms, as it was before it had a window of its own."""
+    return replace(s, filters=replace(s.filters, trunk_window=s.filters.window))
+
+
 def _sole_normals(q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """COM, both ankle anchors and the left sole's normal, in the robot frame, per frame."""
     li, ri = ROBOT.roles["l_ankle_pitch"], ROBOT.roles["r_ankle_pitch"]
@@ -239,12 +244,14 @@ def test_a_step_the_legs_cannot_level_is_scaled_back_and_the_pick_up_stands(shar
     """UTKinect pick-ups (subjects 5 and 9): levelling the lunge's feet takes leg-length changes of 36–72 mm and
     the robot falls; with the legs taken toward standing where the feet differ by more than ``max_step_m``
     (10 mm), the change is a fraction of that and it stands. (Both with the feet free to follow the imitation
-    and the legs followed however the operator stands; under the defaults it stands too.)"""
+    and the legs followed however the operator stands, the trunk averaged as briefly as the arms; under the
+    defaults it stands too.)"""
     from kinemimic.sources import load, split_segments
 
     for name in ("joints_s05_e01.txt", "joints_s09_e01.txt"):
         pick = next(s for lab, s in split_segments(load(shared / "data" / "utkinect" / name)) if lab == "pickUp")
-        off = Pipeline(ROBOT, _settings(True, max_step_m=None, stance_rate_m_s=None, trust_legs=False)).run(pick)
+        loose = _brief_trunk(_settings(True, max_step_m=None, stance_rate_m_s=None, trust_legs=False))
+        off = Pipeline(ROBOT, loose).run(pick)
         on = Pipeline(ROBOT, _settings(True, stance_rate_m_s=None, trust_legs=False)).run(pick)
         assert off.balance.shortened_m.max() > 0.03
         assert on.balance.shortened_m.max() < 0.5 * off.balance.shortened_m.max()
@@ -422,12 +429,13 @@ def test_the_legs_stop_following_an_operator_turned_from_the_sensor(shared: Path
 def test_recordings_that_fell_on_legs_the_sensor_lost_stand(shared: Path) -> None:
     """UTKinect s01 walks in turned toward profile and stands on one leg on legs the sensor reports jumping
     about, and an MSRC-12 kick turns the hips past 50°: both fell in physics with the legs followed however the
-    operator stands; with the trust gate they stand."""
+    operator stands (and the trunk averaged as briefly as the arms); with the trust gate they stand."""
     from kinemimic.sources import load
 
     for path in (shared / "data" / "utkinect" / "joints_s01_e02.txt", shared / "data" / "msrc12" / "P2_2_12A_p09.csv"):
         seq = load(path)
-        before = simulate_motion(Pipeline(ROBOT, _settings(True, trust_legs=False)).run(seq).motion, ROBOT, seed=0)
+        loose = _brief_trunk(_settings(True, trust_legs=False))
+        before = simulate_motion(Pipeline(ROBOT, loose).run(seq).motion, ROBOT, seed=0)
         now = simulate_motion(Pipeline(ROBOT).run(seq).motion, ROBOT, seed=0)
         assert before.fell, path.name
         assert not now.fell, (path.name, now.summary())
@@ -498,3 +506,28 @@ def test_a_high_swing_foot_comes_down_before_the_weight_returns_and_the_pick_up_
     assert simulate_motion(before.motion, ROBOT, seed=0).fell
     rep = simulate_motion(now.motion, ROBOT, seed=0)
     assert not rep.fell, rep.summary()
+
+
+def test_a_trunk_swung_side_to_side_is_averaged_over_a_second_and_the_robot_stands(shared: Path) -> None:
+    """UTKinect s02 e01 at the live loop's 50 Hz: in its first seconds the sensor's trunk swings from one side
+    to the other, and with the trunk averaged over the arms' 0.2 s window the robot's trunk roll turns about 58°
+    in a quarter second: the upper body's swing rocks the robot off its feet and it falls on every backlash
+    draw. With the trunk averaged over a second (``trunk_window``, the default) that swing is well under
+    40° and the robot stands on every draw."""
+    from kinemimic.sources import load
+
+    seq = load(shared / "data" / "utkinect" / "joints_s02_e01.txt")
+    seq = seq.slice(0, int(np.searchsorted(seq.t, seq.t[0] + 6.0))).resampled(50.0)
+    j = ROBOT.roles["trunk_roll"]
+
+    def run(window: int) -> tuple[float, list[bool]]:
+        s = PipelineSettings()
+        m = Pipeline(ROBOT, replace(s, filters=replace(s.filters, trunk_window=window))).run(seq).motion
+        q = np.degrees(m.q[:, j])
+        swing = float(np.abs(q[12:] - q[:-12]).max())  # 12 ticks: 0.24 s
+        return swing, [simulate_motion(m, ROBOT, seed=sd).fell for sd in (0, 1, 2)]
+
+    short_swing, short_fell = run(_brief_trunk(PipelineSettings()).filters.trunk_window)
+    swing, fell = run(PipelineSettings().filters.trunk_window)
+    assert short_swing > 50.0 and all(short_fell), (short_swing, short_fell)
+    assert swing < 40.0 and not any(fell), (swing, fell)

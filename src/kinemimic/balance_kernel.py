@@ -294,7 +294,7 @@ def balance_frame(q_row, t_i, h_l, h_r, face, edge, imu_r, imu_p, has_imu, com_r
         or trusted < 0.5
         or st[S_LANDED] > 0.0
     ):
-        if land_lift > 0.0 and st[S_LANDED] <= 0.0 and st[S_LIFT] > land_lift and max(wl_now, wr_now) >= 1.0:
+        if land_lift > 0.0 and not st[S_LANDED] > 0.0 and st[S_LIFT] > land_lift and max(wl_now, wr_now) >= 1.0:
             # the swing foot is high: it comes down first (above), still on one foot
             st[S_LAND] = 1.0
         else:

@@ -30,12 +30,15 @@ class FilterSettings:
     (0.2 s) at any other rate: a 15 Hz recording averages 3 samples, the 50 Hz loop 10; ``leg_window`` the
     same for the legs, longer by default (0.6 s): the legs carry the balance; on the shared recordings in physics
     0.2 s legs fell about twice as often as 0.4 s, and 0.6 s fell a quarter less again, for 0.6° of leg error;
+    ``trunk_window`` the same for the trunk's joints (1 s): the trunk carries the arms and the head, the
+    most mass above the hips, and a trunk swung side to side in a quarter second rocks the robot off its feet;
     ``max_joint_speed_m_s``: faster skeleton joint
     motion is an outlier; ``persist`` frames after which a jump is accepted; ``velocity_limit``: apply the
     profile's joint velocity limits."""
 
     window: int = 6
     leg_window: int = 18
+    trunk_window: int = 30
     reference_hz: float = 30.0
     max_joint_speed_m_s: float = 6.0
     outlier_margin_m: float = 0.05
@@ -219,14 +222,19 @@ def _velocity_frames(Q, t, state_q, state_t, v_max, out, lim):
 
 
 def window_samples(
-    settings: FilterSettings, rate_hz: float, legs: NDArray[np.bool_] | None = None
+    settings: FilterSettings,
+    rate_hz: float,
+    legs: NDArray[np.bool_] | None = None,
+    trunk: NDArray[np.bool_] | None = None,
 ) -> NDArray[np.int64]:
     """Moving-average length (samples) per joint covering the settings' time spans at ``rate_hz``: ``window``
-    for every joint, ``leg_window`` for those marked in ``legs``."""
-    n = 1 if legs is None else len(legs)
+    for every joint, ``leg_window`` for those marked in ``legs``, ``trunk_window`` for those in ``trunk``."""
+    n = len(legs) if legs is not None else (len(trunk) if trunk is not None else 1)
     base = np.full(n, settings.window, np.float64)
     if legs is not None:
         base[legs] = settings.leg_window
+    if trunk is not None:
+        base[trunk] = settings.trunk_window
     return np.maximum(1, np.round(base * rate_hz / settings.reference_hz)).astype(np.int64)
 
 

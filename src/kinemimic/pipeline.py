@@ -109,6 +109,13 @@ class Pipeline:
             legs[self.retargeter.legs[s].idx] = True
         return legs
 
+    def _trunk_mask(self) -> NDArray[np.bool_]:
+        trunk = np.zeros(self.robot.n, bool)
+        for role, i in self.robot.roles.items():
+            if role.startswith("trunk"):
+                trunk[i] = True
+        return trunk
+
     def _front_cfg(self) -> tuple[Any, ...]:
         """The front kernel's settings (``pipeline_kernel.CFG`` order), made once per reset."""
         if self._cfg is None:
@@ -124,7 +131,9 @@ class Pipeline:
         """Forget every stage's state; ``rate_hz`` the rate of the frames to come (default: the stream's)."""
         f = self.settings.filters
         self._gate = OutlierGate(f.max_joint_speed_m_s, f.outlier_margin_m, f.persist)
-        self._avg = MovingAverage(window_samples(f, rate_hz or self.stream_rate_hz, self._leg_mask()))
+        self._avg = MovingAverage(
+            window_samples(f, rate_hz or self.stream_rate_hz, self._leg_mask(), self._trunk_mask())
+        )
         self._avg.ensure(self.robot.n)
         self._cfg: tuple[Any, ...] | None = None
         self._one: tuple[tuple[Any, ...], tuple[Any, ...]] | None = None

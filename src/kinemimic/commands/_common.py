@@ -44,17 +44,27 @@ def add_pipeline(p: argparse.ArgumentParser) -> None:
         default=18,
         help="moving-average window of the legs, in samples of a 30 Hz sensor (default 18: 0.6 s)",
     )
+    p.add_argument(
+        "--trunk-window",
+        type=int,
+        default=30,
+        help="moving-average window of the trunk, in samples of a 30 Hz sensor (default 30: 1 s)",
+    )
     p.add_argument("--calibration", metavar="FILE", help="calibration offsets (TOML) added to the angles")
 
 
 def pipeline_settings(args: argparse.Namespace) -> PipelineSettings:
     s = PipelineSettings()
-    for opt, val in (("--window", args.window), ("--leg-window", args.leg_window)):
+    for opt, val in (
+        ("--window", args.window),
+        ("--leg-window", args.leg_window),
+        ("--trunk-window", args.trunk_window),
+    ):
         if val < 1:
             raise ConfigError(f"{opt} {val}: must be at least 1")
     s = replace(
         s,
-        filters=replace(s.filters, window=args.window, leg_window=args.leg_window),
+        filters=replace(s.filters, window=args.window, leg_window=args.leg_window, trunk_window=args.trunk_window),
         balance=BalanceSettings(enabled=not args.no_balance),
     )
     if getattr(args, "calibration", None):

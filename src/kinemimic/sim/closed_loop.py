@@ -23,12 +23,16 @@ FloatArray = NDArray[np.float64]
 
 @dataclass(frozen=True)
 class ImuSettings:
-    """``gain``: fraction of the measured lean corrected per 50 Hz tick; ``limit_deg``: the correction's bound."""
+    """``gain``: fraction of the measured lean corrected per 50 Hz tick (integral); ``limit_deg``: the
+    correction's bound; ``leak``: fraction of the integral forgotten per tick; ``proportional``: the fraction of
+    the lean added at once (not integrated); ``damping``: seconds of the lean's rate added (s)."""
 
     enabled: bool = True
     gain: float = 0.03
     limit_deg: float = 12.0
     leak: float = 0.0
+    proportional: float = 0.0
+    damping: float = 0.0
 
 
 def simulate_closed_loop(
@@ -79,6 +83,8 @@ def simulate_closed_loop(
     tilt = np.zeros(ticks)
     height = np.zeros(ticks)
     corr = np.zeros(2)
+    integral = np.zeros(2)
+    e_prev: FloatArray | None = None
     lim = np.deg2rad(imu.limit_deg)
     fall_time = None
     j = 0
@@ -93,7 +99,10 @@ def simulate_closed_loop(
             R = sim.data.xmat[robot.root_body].reshape(3, 3)
             up_meas = R.T @ (-sim.model.opt.gravity / np.linalg.norm(sim.model.opt.gravity))
             e = np.cross(up_meas, up_cmd)  # small rotation taking the measured up onto the intended one
-            corr = np.clip((1.0 - imu.leak) * corr + imu.gain * e[:2], -lim, lim)
+            integral = np.clip((1.0 - imu.leak) * integral + imu.gain * e[:2], -lim, lim)
+            rate = (e[:2] - e_prev) / CONTROL_DT if e_prev is not None else np.zeros(2)
+            e_prev = e[:2].copy()
+            corr = np.clip(integral + imu.proportional * e[:2] + imu.damping * rate, -lim, lim)
         src = seq.frame(frames[j])
         pos = src.positions
         if interpolate and j + 1 < len(frames):
