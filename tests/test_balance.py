@@ -531,3 +531,42 @@ def test_a_trunk_swung_side_to_side_is_averaged_over_a_second_and_the_robot_stan
     swing, fell = run(PipelineSettings().filters.trunk_window)
     assert short_swing > 50.0 and all(short_fell), (short_swing, short_fell)
     assert swing < 40.0 and not any(fell), (swing, fell)
+
+
+def _swing_clearance(res) -> np.ndarray:  # type: ignore[no-untyped-def]
+    """Per single-support frame held a second or more (the handover over): the swing sole's lowest corner above
+    the support sole's plane (m)."""
+    sup = res.balance.support
+    hl, hw = ROBOT.sole_half_length_m, ROBOT.sole_half_width_m
+    corners = np.array([[sx * hl, sy * hw, 0.0] for sx in (-1, 1) for sy in (-1, 1)])
+    out = []
+    for i in range(50, len(sup)):
+        if sup[i] == 0 or not (sup[i - 50 : i + 1] == sup[i]).all():
+            continue
+        d = ROBOT.kinematics(res.motion.q[i])
+        s, w = ("r_sole", "l_sole") if sup[i] == 2 else ("l_sole", "r_sole")
+        n = d.site_xmat[ROBOT.sites[s]].reshape(3, 3)[:, 2]
+        c = d.site_xpos[ROBOT.sites[w]] + corners @ d.site_xmat[ROBOT.sites[w]].reshape(3, 3).T
+        out.append(((c - d.site_xpos[ROBOT.sites[s]]) @ n).min())
+    return np.array(out)
+
+
+@pytest.mark.slow
+def test_a_released_swing_foot_clears_the_floor_and_the_knee_lift_stands(shared: Path) -> None:
+    """UTKinect s05 e02 at the live loop's 50 Hz lifts a knee while turning. Released to its imitated lift,
+    the robot's swing foot hung a few millimetres over the floor while its hip yawed 20° and its ankle pitched
+    25° in a fifth of a second; it scraped the floor and the robot fell on every backlash draw. Raised to at
+    least ``swing_clearance_m`` (20 mm) off the support sole's plane once released, it clears the floor and
+    the robot stands on every draw."""
+    from kinemimic.sources import load
+
+    seq = load(shared / "data" / "utkinect" / "joints_s05_e02.txt").resampled(50.0)
+    clear = BalanceSettings().swing_clearance_m
+    low = Pipeline(ROBOT, _settings(True, swing_clearance_m=0.0)).run(seq)
+    now = Pipeline(ROBOT).run(seq)
+    assert _swing_clearance(low).min() < 0.75 * clear
+    assert _swing_clearance(now).min() > 0.9 * clear
+    assert all(simulate_motion(low.motion, ROBOT, seed=sd).fell for sd in (0, 1, 2))
+    for sd in (0, 1, 2):
+        rep = simulate_motion(now.motion, ROBOT, seed=sd)
+        assert not rep.fell, (sd, rep.summary())

@@ -152,6 +152,8 @@ class BalanceSettings:
     legs go to the standing pose (at ``land_hz``, first order) until the foot is below it or the legs are
     within ``land_done_deg`` of standing; the legs then catch up with the imitation at ``land_catch_hz`` (None:
     at once) for at most a second. None turns the landing off.
+    ``swing_clearance_m``: once released, the swing foot rises to at least this far off the support sole's plane
+    (along V) even where the imitation holds it lower (0: as imitated).
     """
 
     enabled: bool = True
@@ -182,6 +184,7 @@ class BalanceSettings:
     land_hz: float = 2.0
     land_done_deg: float = 3.0
     land_catch_hz: float | None = 3.0
+    swing_clearance_m: float = 0.02
 
 
 @dataclass(frozen=True)
@@ -268,6 +271,7 @@ class Balancer:
             float(np.deg2rad(s.support_yaw_rate_deg_s)) if s.support_yaw_rate_deg_s is not None else 0.0,
             (float(s.land_lift_m or 0.0), float(s.land_hz), float(np.deg2rad(s.land_done_deg)),
              float(s.land_catch_hz or 0.0)),
+            float(s.swing_clearance_m),
         )  # fmt: skip
         assert len(self.params) == len(balance_kernel.PARAMS)
 

@@ -72,6 +72,7 @@ PARAMS = (
     "debounce", "baseline_tau", "handover", "release_at", "max_drop", "drop_fade", "inset_m", "ball_radius",
     "center_com", "sole_hl", "sole_hw", "single_max_flex", "leg_rate", "max_step", "standing", "fk", "anc_ids",
     "stance_rate", "stance_yaw_rate", "feet_gap", "trust", "support_yaw_rate", "land",
+    "swing_clearance",
 )  # fmt: skip
 # where the helpers below find their settings in that tuple
 _LEG_L, _CENTER_COM, _SOLE_HW, _FK, _ANC_IDS, _STANCE_RATE, _STANCE_YAW_RATE, _FEET_GAP = (
@@ -207,7 +208,7 @@ def balance_frame(q_row, t_i, h_l, h_r, face, edge, imu_r, imu_p, has_imu, com_r
     (leg_idx, leg_w, leg_lo, leg_hi, leg_t0, leg_s0, leg_n0, leg_L, single_on, single_off, debounce,
      baseline_tau, handover, release_at, max_drop, drop_fade, inset_m, ball_radius, center_com, sole_hl, sole_hw,
      single_max_flex, leg_rate, max_step, standing, fk, anc_ids, stance_rate, _, _,
-     trust_p, support_yaw_rate, land_p) = bp  # fmt: skip
+     trust_p, support_yaw_rate, land_p, swing_clear) = bp  # fmt: skip
     ank, hip, dhat, D, D0, Lk = scr[0], scr[1], scr[2], scr[3], scr[4], scr[5]
     drop_last = st[S_DROP_T] if not math.isnan(st[S_DROP_T]) else t_i
     # ---- support phase (the operator's feet heights, baseline, debounce, hysteresis, handover)
@@ -443,7 +444,7 @@ def balance_frame(q_row, t_i, h_l, h_r, face, edge, imu_r, imu_p, has_imu, com_r
         higher = step_lr > 1e-6 if k == 0 else step_lr < -1e-6
         active = far if fix else ((w_other > w_self) or (double and higher))
         height = dot(sub(ank[k], base), sole_up)
-        target = max(lift, 0.0) * _smooth01((w_other - rel) / (1.0 - rel))
+        target = max(lift, swing_clear) * _smooth01((w_other - rel) / (1.0 - rel))
         if active:
             delta_h = target - height
         else:
