@@ -100,6 +100,20 @@ Beyond the paper's sketch:
   side where the operator's feet were apart). At the live loop's 50 Hz (the recordings resampled), where
   UTKinect's whole sequences fall far more often than at their own 5–8 frames a second, it takes their falls
   from 20 to 14 of 60 runs, MSRC-12 staying at 0 of 72.
+- **A released swing foot clears the floor** (``swing_clearance_m``, 20 mm): released to its imitated lift, a
+  swing foot can hang a few millimetres over the floor; UTKinect s05 e02 lifts a knee while turning, the
+  robot's swing hip yawed 20° and its ankle pitched 25° in a fifth of a second with the foot that low, it
+  scraped the floor and the robot fell on every draw at 50 Hz. Once released, the swing foot now rises to at
+  least 20 mm off the support sole's plane. At 50 Hz (three draws, MSRC-12 / UTKinect whole sequences, with
+  the trunk's one-second window below) falls went from 0 / 5 to 0 / 2; 15 mm gave s05 e02 back on two
+  draws, 25 mm 0 / 3 and 35 mm 1 / 5.
+- **The trunk, averaged over a second** (``FilterSettings.trunk_window``, before this stage): the trunk
+  carries the arms and the head, the most mass above the hips. UTKinect s02 e01's sensor trunk swings from
+  one side to the other in its first seconds; averaged over the arms' 0.2 s the robot's trunk roll turned 58°
+  in a quarter second, rocked the robot from one foot to the other and it fell on every draw. At 50 Hz (three
+  draws) this took MSRC-12 / UTKinect whole sequences from 2 / 15 falls to 0 / 5 (0.6 s: 0 / 11; the trunk
+  held to 90°/s or 45°/s instead: 1 / 10 either way), for about 0.2° of fidelity on MSRC-12 and MSR Action3D
+  and 0.6° on UTKinect.
 
 No iterations: every step is a few vector products. The per-frame mathematics is compiled
 (:mod:`kinemimic.balance_kernel`); this module holds the settings, the state and the driver.
