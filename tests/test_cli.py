@@ -138,3 +138,21 @@ def test_calibrate_levels_the_simulated_robot_and_accepts_entered_offsets(tmp_pa
     capsys.readouterr()
     assert main(["calibrate", "-o", str(out), "--set", "l_elbo=2"]) == 2
     assert "l_elbo" in capsys.readouterr().err
+
+
+def test_output_cut_short_by_its_reader_is_no_error(shared: Path, tmp_path: Path) -> None:
+    """``kinemimic retarget --json | head -c 0``: the reader is gone before the summary is written; the command
+    still writes its motion file, exits 0 and prints no traceback."""
+    import subprocess
+    import sys
+
+    out = tmp_path / "m.npz"
+    cmd = [sys.executable, "-m", "kinemimic.cli", "retarget", str(shared / "data" / "msrc12" / "P3_2_1_p15.csv")]
+    proc = subprocess.Popen([*cmd, "-o", str(out), "--json"], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    assert proc.stdout is not None and proc.stderr is not None
+    proc.stdout.close()  # the reader goes away at once
+    err = proc.stderr.read().decode()
+    rc = proc.wait(timeout=120)
+    assert rc == 0, err
+    assert "Traceback" not in err, err
+    assert Motion.load(out).q.shape[0] > 0
