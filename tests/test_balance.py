@@ -458,7 +458,7 @@ def test_on_one_foot_the_body_turns_over_it_slowly_and_the_carry_stands(shared: 
         t, sup = res.motion.t, res.balance.support
         out = []
         for i in range(1, len(t)):
-            start = np.searchsorted(t, t[i] - 0.8)
+            start = np.searchsorted(t, t[i] - BalanceSettings().handover_s)
             if sup[i] != 0 and (sup[start : i + 1] == sup[i]).all():
                 j = ROBOT.joint_names.index(("l_" if sup[i] == 1 else "r_") + "hip_yaw")
                 out.append(abs(res.motion.q[i, j] - res.motion.q[i - 1, j]) / (t[i] - t[i - 1]))
@@ -534,14 +534,15 @@ def test_a_trunk_swung_side_to_side_is_averaged_over_a_second_and_the_robot_stan
 
 
 def _swing_clearance(res) -> np.ndarray:  # type: ignore[no-untyped-def]
-    """Per single-support frame held a second or more (the handover over): the swing sole's lowest corner above
-    the support sole's plane (m)."""
+    """Per 50 Hz single-support frame held 0.2 s past the handover (the weight moved, the legs caught up with
+    their rate limit): the swing sole's lowest corner above the support sole's plane (m)."""
     sup = res.balance.support
+    held = int(round((BalanceSettings().handover_s + 0.2) * 50))
     hl, hw = ROBOT.sole_half_length_m, ROBOT.sole_half_width_m
     corners = np.array([[sx * hl, sy * hw, 0.0] for sx in (-1, 1) for sy in (-1, 1)])
     out = []
-    for i in range(50, len(sup)):
-        if sup[i] == 0 or not (sup[i - 50 : i + 1] == sup[i]).all():
+    for i in range(held, len(sup)):
+        if sup[i] == 0 or not (sup[i - held : i + 1] == sup[i]).all():
             continue
         d = ROBOT.kinematics(res.motion.q[i])
         s, w = ("r_sole", "l_sole") if sup[i] == 2 else ("l_sole", "r_sole")

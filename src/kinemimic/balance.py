@@ -32,13 +32,17 @@ Beyond the paper's sketch:
   (Kinect's ankles jump when the operator bends), and short lifts (steps, kicks) that end before the weight
   has moved. So single support starts only with the support leg nearly straight, hip and knee within
   ``single_max_flex_deg`` (a flexed support hip or knee is a bend, a crouch or a lunge), after a lift held
-  ``debounce_s`` (0.5 s), and the weight moves over ``handover_s`` (0.8 s); it ends, back onto both feet,
+  ``debounce_s`` (0.5 s), and the weight moves over ``handover_s`` (1.0 s); it ends, back onto both feet,
   once the support leg flexes beyond twice that (a robot crouched on one leg topples: UTKinect pick-ups). A
   faster handover fell more, not less (0.4 s: 66 of 270 MSR Action3D recordings against 42 at 0.8 s): the
   smooth shift's peak COM acceleration, 6·d/T², moves the ZMP by h/g·a, about 7 mm at 0.8 s for d ≈ 35 mm,
-  h ≈ 0.2 m, but 27 mm at 0.4 s, nearly the sole's half width.
-  1.0 s gave the same falls on the recordings within one file, but the built-in choreography's kick fell with
-  it (the kick ends before the slower shift has finished); 0.8 s keeps it standing.
+  h ≈ 0.2 m, but 27 mm at 0.4 s, nearly the sole's half width. The falls left after the trunk's window and
+  the swing foot's clearance (below) came at the end of a handover: the real COM, still moving sideways at
+  some 100–130 mm/s, ran on past the support foot's centre where the model's stopped, and the foot rolled
+  onto its outer edge (UTKinect s07 e01 at 50 Hz, s08 e01 at its own rate). 1.0 s instead of 0.8 s took the
+  UTKinect whole sequences' falls (three draws) from 3 to 0 at their own rate and from 2 to 1 at 50 Hz,
+  MSRC-12 and MSR Action3D staying at 0, and the built-in choreography's kick, which fell with a 1.0 s
+  handover on an earlier tree, stands on every draw.
 - **Leg rate limit** (``leg_rate_deg_s``, 120°/s, half the servos' speed): the balanced legs move at most that
   fast, all twelve leg joints scaled by one factor so the soles stay parallel (not exactly level: mid-blend
   the feet were measured up to 14 mm apart in height, and levelling them again fell more). A jump in the
@@ -105,8 +109,8 @@ Beyond the paper's sketch:
   robot's swing hip yawed 20° and its ankle pitched 25° in a fifth of a second with the foot that low, it
   scraped the floor and the robot fell on every draw at 50 Hz. Once released, the swing foot now rises to at
   least 20 mm off the support sole's plane. At 50 Hz (three draws, MSRC-12 / UTKinect whole sequences, with
-  the trunk's one-second window below) falls went from 0 / 5 to 0 / 2; 15 mm gave s05 e02 back on two
-  draws, 25 mm 0 / 3 and 35 mm 1 / 5.
+  the trunk's one-second window below, a 0.8 s handover) falls went from 0 / 5 to 0 / 2; 15 mm gave s05 e02
+  back on two draws, 25 mm 0 / 3 and 35 mm 1 / 5.
 - **The trunk, averaged over a second** (``FilterSettings.trunk_window``, before this stage): the trunk
   carries the arms and the head, the most mass above the hips. UTKinect s02 e01's sensor trunk swings from
   one side to the other in its first seconds; averaged over the arms' 0.2 s the robot's trunk roll turned 58°
@@ -176,7 +180,7 @@ class BalanceSettings:
     single_off_m: float = 0.035
     debounce_s: float = 0.5
     baseline_tau_s: float = 3.0
-    handover_s: float = 0.8
+    handover_s: float = 1.0
     release_at: float = 0.85
     max_support_drop_m: float = 0.03
     drop_fade_m_s: float = 0.03
