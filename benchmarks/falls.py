@@ -64,7 +64,7 @@ def one(job: tuple[str, str, str, str, str, list[int], float]) -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from kinemimic.shared import recordings, shared_dir
+    from kinemimic.shared import recordings_of
 
     ap = argparse.ArgumentParser()
     ap.add_argument("--datasets", default="msrc12,utkinect,msr-action3d")
@@ -80,14 +80,14 @@ def main(argv: list[str] | None = None) -> int:
     if args.rate < 0:
         print(f"falls: --rate must be >= 0, got {args.rate}", file=sys.stderr)
         return 2
-    root = shared_dir()
-    if root is None:
-        print("shared data folder not found", file=sys.stderr)
+    try:
+        found = recordings_of(args.datasets.split(","))
+    except LookupError as e:
+        print(f"falls: --datasets: {e}", file=sys.stderr)
         return 2
     seeds = [int(x) for x in args.seeds.split(",")]
     jobs = []
-    for ds in args.datasets.split(","):
-        files = recordings(root, ds)
+    for ds, files in found.items():
         if args.limit:
             files = files[: args.limit]
         jobs += [(ds, str(f), args.robot, args.mode, args.balance, seeds, args.rate) for f in files]

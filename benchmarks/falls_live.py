@@ -31,7 +31,7 @@ def one(job: tuple[str, str, float, float, int]) -> tuple[str, str, bool, float 
 
 
 def main(argv: list[str] | None = None) -> int:
-    from kinemimic.shared import RECORDINGS, recordings, shared_dir
+    from kinemimic.shared import recordings_of
 
     ap = argparse.ArgumentParser()
     ap.add_argument("--datasets", default="msrc12,utkinect")
@@ -46,14 +46,12 @@ def main(argv: list[str] | None = None) -> int:
     except (ValueError, TypeError) as e:
         print(f"falls_live: --imu: {e}", file=sys.stderr)
         return 2
-    root = shared_dir()
-    if root is None:
-        print("falls_live: shared data folder not found", file=sys.stderr)
+    try:
+        found = recordings_of(datasets)
+    except LookupError as e:
+        print(f"falls_live: --datasets: {e}", file=sys.stderr)
         return 2
-    if unknown := [ds for ds in datasets if ds not in RECORDINGS]:
-        print(f"falls_live: --datasets: unknown {', '.join(unknown)} (one of {', '.join(RECORDINGS)})", file=sys.stderr)
-        return 2
-    files = [(ds, str(p)) for ds in datasets for p in recordings(root, ds)]
+    files = [(ds, str(p)) for ds, paths in found.items() for p in paths]
     with Pool(args.jobs) as pool:
         for gain, leak in imus:
             rows = pool.map(one, [(ds, p, gain, leak, sd) for sd in seeds for ds, p in files])

@@ -17,21 +17,22 @@ def main(argv: list[str] | None = None) -> int:
     from kinemimic.metrics import fidelity
     from kinemimic.pipeline import Pipeline, PipelineSettings
     from kinemimic.robot import RobotModel
-    from kinemimic.shared import RECORDINGS, recordings, shared_dir
+    from kinemimic.shared import RECORDINGS, recordings_of
     from kinemimic.sources import load
 
     ap = argparse.ArgumentParser()
     ap.add_argument("--robot", default="mbot")
     args = ap.parse_args(argv)
-    root = shared_dir()
-    if root is None:
-        print("shared data folder not found", file=sys.stderr)
+    try:
+        found = recordings_of(list(RECORDINGS))
+    except LookupError as e:
+        print(f"fidelity_table: {e}", file=sys.stderr)
         return 2
     robot = RobotModel.load(args.robot)
     print("| dataset | mode | frames | fidelity mean (deg) | fidelity p95 (deg) | ms per frame (batch) |")
     print("|---|---|---|---|---|---|")
-    for ds in RECORDINGS:
-        seqs = [load(f) for f in recordings(root, ds)]
+    for ds, paths in found.items():
+        seqs = [load(f) for f in paths]
         for mode in ("show", "mirror"):
             errs = []
             frames = 0

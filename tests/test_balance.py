@@ -261,18 +261,18 @@ def test_a_step_the_legs_cannot_level_is_scaled_back_and_the_pick_up_stands(shar
             assert not rep.fell, (name, rep.summary())
 
 
+def _corner_heights(d, base: str, other: str) -> np.ndarray:  # type: ignore[no-untyped-def]
+    """The four corners of sole ``other`` above the plane of sole ``base`` (m), in kinematics ``d``."""
+    hl, hw = ROBOT.sole_half_length_m, ROBOT.sole_half_width_m
+    corners = np.array([[sx * hl, sy * hw, 0.0] for sx in (-1, 1) for sy in (-1, 1)])
+    b, o = ROBOT.sites[base], ROBOT.sites[other]
+    c = d.site_xpos[o] + corners @ d.site_xmat[o].reshape(3, 3).T
+    return (c - d.site_xpos[b]) @ d.site_xmat[b].reshape(3, 3)[:, 2]
+
+
 def _soles_misfit(q: np.ndarray) -> np.ndarray:
     """Per frame, how far (m) the right sole's corners lie off the left sole's plane, at most."""
-    hl, hw = ROBOT.sole_half_length_m, ROBOT.sole_half_width_m
-    out = np.empty(len(q))
-    for i, qi in enumerate(q):
-        d = ROBOT.kinematics(qi)
-        ls, rs = ROBOT.sites["l_sole"], ROBOT.sites["r_sole"]
-        n = d.site_xmat[ls].reshape(3, 3)[:, 2]
-        Rr = d.site_xmat[rs].reshape(3, 3)
-        corners = d.site_xpos[rs] + np.array([[sx * hl, sy * hw, 0.0] for sx in (-1, 1) for sy in (-1, 1)]) @ Rr.T
-        out[i] = np.abs((corners - d.site_xpos[ls]) @ n).max()
-    return out
+    return np.array([np.abs(_corner_heights(ROBOT.kinematics(qi), "l_sole", "r_sole")).max() for qi in q])
 
 
 @pytest.mark.slow
@@ -538,17 +538,12 @@ def _swing_clearance(res) -> np.ndarray:  # type: ignore[no-untyped-def]
     their rate limit): the swing sole's lowest corner above the support sole's plane (m)."""
     sup = res.balance.support
     held = int(round((BalanceSettings().handover_s + 0.2) * 50))
-    hl, hw = ROBOT.sole_half_length_m, ROBOT.sole_half_width_m
-    corners = np.array([[sx * hl, sy * hw, 0.0] for sx in (-1, 1) for sy in (-1, 1)])
     out = []
     for i in range(held, len(sup)):
         if sup[i] == 0 or not (sup[i - held : i + 1] == sup[i]).all():
             continue
-        d = ROBOT.kinematics(res.motion.q[i])
         s, w = ("r_sole", "l_sole") if sup[i] == 2 else ("l_sole", "r_sole")
-        n = d.site_xmat[ROBOT.sites[s]].reshape(3, 3)[:, 2]
-        c = d.site_xpos[ROBOT.sites[w]] + corners @ d.site_xmat[ROBOT.sites[w]].reshape(3, 3).T
-        out.append(((c - d.site_xpos[ROBOT.sites[s]]) @ n).min())
+        out.append(_corner_heights(ROBOT.kinematics(res.motion.q[i]), s, w).min())
     return np.array(out)
 
 

@@ -14,6 +14,17 @@ def recordings(root: Path, dataset: str) -> list[Path]:
     return sorted((root / "data" / dataset).glob(RECORDINGS[dataset]))
 
 
+def recordings_of(datasets: list[str]) -> dict[str, list[Path]]:
+    """Each of ``datasets`` (keys of :data:`RECORDINGS`) and its recordings in the shared folder; raises
+    LookupError, with a one-line reason, when the folder is absent or a dataset unknown."""
+    root = shared_dir()
+    if root is None:
+        raise LookupError("shared data folder not found")
+    if unknown := [ds for ds in datasets if ds not in RECORDINGS]:
+        raise LookupError(f"unknown dataset {', '.join(unknown)} (one of {', '.join(RECORDINGS)})")
+    return {ds: recordings(root, ds) for ds in datasets}
+
+
 def shared_dir() -> Path | None:
     """The shared data folder, or None when it is absent."""
     env = os.environ.get("KINEMIMIC_SHARED")
