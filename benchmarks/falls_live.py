@@ -2,9 +2,9 @@
 interpolated between its two newest frames, straight into MuJoCo physics (``simulate_closed_loop``), with the
 simulated IMU fed back or not.
 
-Run: ``python benchmarks/falls_live.py [--datasets msrc12,utkinect] [--seeds 0] [--imu '[[0, 0], [0.03, 0]]']
-[--jobs 2]``. ``--imu`` lists ``[gain, leak]`` pairs (gain 0: no IMU feedback); each is one row. A recording
-ends at its first fall.
+Run: ``python benchmarks/falls_live.py [--datasets msrc12,utkinect] [--seeds 0] [--imu '[null, {}]']
+[--jobs 2]``. ``--imu`` lists IMU settings, one row each: ``null`` for no IMU feedback, or the fields of
+``kinemimic.imu.ImuSettings`` to change (``{}``: the defaults). A recording ends at its first fall.
 """
 
 from __future__ import annotations
@@ -16,16 +16,16 @@ from multiprocessing import Pool
 from pathlib import Path
 
 
-def one(job: tuple[str, str, float, float, int]) -> tuple[str, str, bool, float | None]:
-    """One recording ``(dataset, path, gain, leak, seed)`` live: (dataset, file, fell, fall time)."""
+def one(job: tuple[str, str, dict | None, int]) -> tuple[str, str, bool, float | None]:
+    """One recording ``(dataset, path, IMU settings or None, seed)`` live: (dataset, file, fell, fall time)."""
     from kinemimic.pipeline import Pipeline
     from kinemimic.robot import RobotModel
     from kinemimic.sim.closed_loop import ImuSettings, simulate_closed_loop
     from kinemimic.sources import load
 
-    ds, path, gain, leak, seed = job
+    ds, path, kw, seed = job
     robot = RobotModel.load("mbot")
-    imu = ImuSettings(enabled=gain > 0, gain=gain if gain > 0 else ImuSettings().gain, leak=leak)
+    imu = ImuSettings(enabled=False) if kw is None else ImuSettings(**kw)
     rep = simulate_closed_loop(load(path), Pipeline(robot), seed=seed, imu=imu)
     return ds, Path(path).name, rep.fell, rep.fall_time_s
 
@@ -36,14 +36,20 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--datasets", default="msrc12,utkinect")
     ap.add_argument("--seeds", default="0", help="backlash draws, comma-separated")
-    ap.add_argument("--imu", default="[[0, 0], [0.03, 0]]", help="JSON list of [gain, leak]; gain 0: no IMU")
+    ap.add_argument("--imu", default="[null, {}]", help="JSON list of IMU settings; null: no IMU, {}: the defaults")
     ap.add_argument("--jobs", type=int, default=2)
     args = ap.parse_args(argv)
     datasets = args.datasets.split(",")
     seeds = [int(x) for x in args.seeds.split(",")]
+    from kinemimic.errors import ConfigError
+    from kinemimic.imu import ImuSettings
+
     try:
-        imus = [(float(g), float(lk)) for g, lk in json.loads(args.imu)]
-    except (ValueError, TypeError) as e:
+        imus = json.loads(args.imu)
+        for kw in imus:
+            if kw is not None:
+                ImuSettings(**kw)
+    except (ValueError, TypeError, ConfigError) as e:
         print(f"falls_live: --imu: {e}", file=sys.stderr)
         return 2
     try:
@@ -53,10 +59,10 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     files = [(ds, str(p)) for ds, paths in found.items() for p in paths]
     with Pool(args.jobs) as pool:
-        for gain, leak in imus:
-            rows = pool.map(one, [(ds, p, gain, leak, sd) for sd in seeds for ds, p in files])
+        for kw in imus:
+            rows = pool.map(one, [(ds, p, kw, sd) for sd in seeds for ds, p in files])
             parts = [f"{ds} {sum(r[2] for r in rows if r[0] == ds)}/{sum(r[0] == ds for r in rows)}" for ds in datasets]
-            label = "no IMU" if gain <= 0 else f"IMU gain {gain} leak {leak}"
+            label = "no IMU" if kw is None else f"IMU {json.dumps(kw)}"
             print(f"{label}: " + " | ".join(parts), flush=True)
             print("    fell:", " ".join(f"{r[1]}@{r[3]:.1f}s" for r in rows if r[2]), flush=True)
     return 0

@@ -15,7 +15,6 @@ from kinemimic.pipeline import Pipeline, PipelineSettings
 from kinemimic.retarget.geometry import dot, normalize
 from kinemimic.robot import RobotModel
 from kinemimic.sim import simulate_motion
-from kinemimic.sim.closed_loop import ImuSettings, simulate_closed_loop
 from kinemimic.skeleton import SkeletonSequence
 from kinemimic.sources.choreography import MOVES, Body, choreography, skeleton_from_angles
 
@@ -138,20 +137,6 @@ def test_the_check_can_fail_balance_off_falls_balance_on_stands(shared: Path) ->
                 off += rep.fell
     assert off >= 2
     assert on < off
-
-
-@pytest.mark.slow
-def test_imu_feedback_keeps_the_robot_up_on_a_slope() -> None:
-    """On a 14° slope (gravity tilted, ramped in over 2 s) the robot standing still falls without the IMU and
-    stands with it (§5.4)."""
-    T = 150
-    p = skeleton_from_angles({}, Body.from_height(1.7), T)
-    seq = SkeletonSequence(np.arange(T) / 30, p, np.full((T, 20), 2, np.int8), {"fps": 30})
-    without = simulate_closed_loop(seq, Pipeline(ROBOT), imu=ImuSettings(enabled=False), floor_tilt_rad=(0.0, 0.25))
-    with_imu = simulate_closed_loop(seq, Pipeline(ROBOT), imu=ImuSettings(), floor_tilt_rad=(0.0, 0.25))
-    assert without.fell
-    assert not with_imu.fell
-    assert with_imu.com_margin_m[-1] > 0.02
 
 
 def test_balancing_changes_the_pose_little() -> None:

@@ -8,7 +8,6 @@ import os
 import select
 import time
 from pathlib import Path
-from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -359,50 +358,6 @@ def test_sim_sink_has_its_own_model(robot: RobotModel) -> None:
     assert sink.physics.robot is not robot and sink.physics.robot.model is not robot.model
 
 
-class FakePipeline:
-    def __init__(self) -> None:
-        self.robot = SimpleNamespace(standing_q=np.zeros(2), max_velocity_rad_s=np.ones(2))
-        self.mode = "show"
-        self.calibration = np.array([0.1, 0.0])
-        self.last_up_robot = np.array([0.0, 0.0, 1.0])  # the up the balance intends
-        self.imu_seen: list = []
-
-    def step(self, skeleton, imu_rp=None):
-        self.imu_seen.append(imu_rp)
-        return JointCommand(t=0.0, q=np.zeros(2))
-
-    def hold(self, t):
-        return JointCommand(t=t, q=np.ones(2), held=True)
-
-    def reset(self) -> None:
-        self.imu_seen.append("reset")
-
-
-def test_imu_feedback_integrates_the_lean_and_is_otherwise_the_pipeline() -> None:
-    inner = FakePipeline()
-    lean = np.radians(2.0)  # the robot leans 2 deg further forward than the balance wants
-    up_measured = np.array([-np.sin(lean), 0.0, np.cos(lean)])  # world up, seen from the leaning torso
-    readings = [None, up_measured]
-    p = ImuFeedback(inner, lambda: readings[min(len(inner.imu_seen), 1)], gain=0.5, limit_deg=3.0)
-    p.step(None)  # no reading yet: no correction
-    for _ in range(20):
-        p.step(None)
-    rolls_pitches = np.array(inner.imu_seen[1:])
-    assert inner.imu_seen[0] == (0.0, 0.0)
-    np.testing.assert_allclose(rolls_pitches[:, 0], 0.0, atol=1e-12)
-    pitch = rolls_pitches[:, 1]
-    # the correction is the rotation taking the measured up onto the intended one (+pitch about y here),
-    # integrated: gain * sin(2 deg) per step ...
-    assert pitch[0] == pytest.approx(0.5 * np.sin(lean)) and np.all(np.diff(pitch) >= 0)
-    assert pitch[-1] == pytest.approx(np.radians(3.0))  # ... up to its bound
-    p.reset()
-    assert np.all(p.correction_rp == 0) and inner.imu_seen[-1] == "reset"
-    p.mode = "mirror"  # the runtime's mode switch reaches the pipeline
-    assert inner.mode == "mirror" and p.mode == "mirror"
-    assert p.hold(1.0).held and p.robot is inner.robot
-    np.testing.assert_array_equal(p.calibration, inner.calibration)
-
-
 def test_sim_imu_feeds_the_real_pipeline_through_the_runtime(robot: RobotModel, shared: Path) -> None:
     from kinemimic.pipeline import Pipeline
     from kinemimic.sources import load
@@ -422,7 +377,7 @@ def test_sim_imu_feeds_the_real_pipeline_through_the_runtime(robot: RobotModel, 
     pipeline.step = spy  # type: ignore[method-assign]
     keep = ListSink(clock)
     rt = Runtime(
-        ImuFeedback(pipeline, sim.measured_up),
+        ImuFeedback(pipeline, sim.measured_up, sim.measured_gyro),
         ScriptedSource(frames, clock),
         [sim, keep],
         clock=clock,

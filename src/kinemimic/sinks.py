@@ -41,6 +41,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from kinemimic import specs
 from kinemimic.errors import ConfigError, KinemimicError
+from kinemimic.imu import GroundTilt, ImuSettings
 from kinemimic.motion import JointCommand, Motion
 from kinemimic.robot.model import RobotModel
 from kinemimic.runtime.clock import Clock, MonotonicClock
@@ -356,6 +357,10 @@ class SimSink:
         """The world's up (3,) in the torso frame as the simulated IMU measures it (None before a step)."""
         return self.physics.up_torso()
 
+    def measured_gyro(self) -> FloatArray | None:
+        """The torso's angular velocity (3,) rad/s as the simulated gyroscope measures it (None before a step)."""
+        return self.physics.gyro()
+
     @property
     def fell(self) -> bool:
         return self.physics.fell
@@ -373,44 +378,52 @@ class SimSink:
 
 
 class ImuFeedback:
-    """A pipeline whose ``step`` gets an IMU correction (paper §5.4) from the robot's measured up direction,
-    ``measured_up()`` (3,) in the torso frame (e.g. :meth:`SimSink.measured_up`; None: no reading yet).
+    """A pipeline whose ``step`` gets the IMU correction of paper §5.4, the ground's inclination under the
+    support foot (:class:`kinemimic.imu.GroundTilt`), from the robot's measured up direction
+    ``measured_up()`` (3,) in the torso frame (e.g. :meth:`SimSink.measured_up`; None: no reading yet), its
+    gyroscope ``measured_gyro()`` (3,) rad/s (optional) and the joint angles last commanded.
 
-    As in :func:`kinemimic.sim.closed_loop.simulate_closed_loop`: the small rotation taking the measured up
-    onto the up the balance intended at the previous step (the pipeline's ``last_up_robot``, (0, 0, 1) when
-    it has none) is integrated, ``gain`` of it per step and bounded by ``limit_deg``, and passed as the
-    inclination ``imu_rp`` (roll, pitch) rad, so the ankles turn the robot back until the two agree.
     Everything else (``hold``, ``mode``, ``robot``, ``calibration``) is the wrapped pipeline's, so the runtime
-    takes it in the pipeline's place; ``reset`` also clears the correction.
+    takes it in the pipeline's place; ``reset`` also clears the estimate.
     """
 
     def __init__(
         self,
         pipeline: Any,
         measured_up: Callable[[], ArrayLike | None],
-        gain: float = 0.03,
-        limit_deg: float = 12.0,
+        measured_gyro: Callable[[], ArrayLike | None] | None = None,
+        settings: ImuSettings | None = None,
     ) -> None:
-        if not (gain >= 0 and limit_deg >= 0):
-            raise ConfigError(f"IMU feedback: gain={gain} and limit_deg={limit_deg} must be >= 0")
         object.__setattr__(self, "pipeline", pipeline)
         object.__setattr__(self, "measured_up", measured_up)
-        object.__setattr__(self, "gain", float(gain))
-        object.__setattr__(self, "limit_rad", math.radians(limit_deg))
-        object.__setattr__(self, "correction_rp", np.zeros(2))
+        object.__setattr__(self, "measured_gyro", measured_gyro)
+        object.__setattr__(self, "ground", GroundTilt(pipeline.robot, settings))
+        object.__setattr__(self, "_q_last", None)
+
+    @property
+    def correction_rp(self) -> FloatArray:
+        """The inclination (roll, pitch) rad passed to the balance."""
+        return self.ground.rp.copy()
 
     def step(self, skeleton: Any) -> JointCommand:
         up = self.measured_up()
-        if up is not None:
-            intended = np.asarray(getattr(self.pipeline, "last_up_robot", (0.0, 0.0, 1.0)), dtype=np.float64)
-            e = np.cross(np.asarray(up, dtype=np.float64), intended)
-            corr = np.clip(self.correction_rp + self.gain * e[:2], -self.limit_rad, self.limit_rad)
-            object.__setattr__(self, "correction_rp", corr)
-        rp = self.correction_rp
-        return self.pipeline.step(skeleton, imu_rp=(float(rp[0]), float(rp[1])))
+        q = self._q_last
+        rp = self.ground.rp
+        if up is not None and q is not None:
+            gyro = self.measured_gyro() if self.measured_gyro is not None else None
+            rp = self.ground.update(up, q, gyro)
+        cmd = self.pipeline.step(skeleton, imu_rp=(float(rp[0]), float(rp[1])))
+        object.__setattr__(self, "_q_last", cmd.q)
+        return cmd
+
+    def hold(self, t: float) -> JointCommand:
+        cmd = self.pipeline.hold(t)
+        object.__setattr__(self, "_q_last", cmd.q)
+        return cmd
 
     def reset(self) -> None:
-        object.__setattr__(self, "correction_rp", np.zeros(2))
+        self.ground.reset()
+        object.__setattr__(self, "_q_last", None)
         self.pipeline.reset()
 
     def __getattr__(self, name: str) -> Any:

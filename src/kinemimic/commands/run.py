@@ -127,7 +127,7 @@ def with_imu_feedback(pipeline: Any, sinks: Sequence[Any]) -> Any:
 
     for sink in sinks:
         if isinstance(sink, SimSink) and sink.imu:
-            return ImuFeedback(pipeline, sink.measured_up)
+            return ImuFeedback(pipeline, sink.measured_up, sink.measured_gyro)
     return pipeline
 
 

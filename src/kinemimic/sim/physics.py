@@ -29,7 +29,7 @@ FALL_HEIGHT_FRACTION = 0.6
 NEAR_FLOOR_M = 0.004
 
 
-def _hull(points: FloatArray) -> FloatArray:
+def convex_hull(points: FloatArray) -> FloatArray:
     """Convex hull (k, 2) counter-clockwise of 2-D points (monotone chain)."""
     pts = np.unique(np.round(points, 9), axis=0)
     if len(pts) <= 2:
@@ -229,11 +229,24 @@ class Simulation:
         com = self.com()
         g = self.model.opt.gravity
         proj = com[:2] - g[:2] * (com[2] / g[2]) if g[2] < 0 else com[:2]
-        return signed_distance(proj, _hull(near[:, :2]))
+        return signed_distance(proj, convex_hull(near[:, :2]))
 
     def sole_positions(self) -> FloatArray:
         d = self.data
         return d.site_xpos[[self.robot.sites["l_sole"], self.robot.sites["r_sole"]]].copy()
+
+    def imu_up(self) -> FloatArray:
+        """The world's up (3,) in the torso frame as the simulated IMU's accelerometer measures it at rest: the
+        direction against gravity (a tilted gravity stands for a tilted floor)."""
+        R = self.data.xmat[self.robot.root_body].reshape(3, 3)
+        g = np.asarray(self.model.opt.gravity, dtype=np.float64)
+        return R.T @ (-g / max(float(np.linalg.norm(g)), 1e-12))
+
+    def gyro(self) -> FloatArray:
+        """The torso's angular velocity (3,) rad/s in its own frame, as the simulated IMU's gyroscope measures it."""
+        out = np.zeros(6)
+        mujoco.mj_objectVelocity(self.model, self.data, mujoco.mjtObj.mjOBJ_BODY, self.robot.root_body, out, 1)
+        return out[:3].copy()
 
     def imu_inclination(self) -> tuple[float, float]:
         """Roll and pitch (rad) of the torso from the simulated IMU (its orientation sensor)."""

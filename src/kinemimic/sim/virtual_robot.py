@@ -79,6 +79,7 @@ class LivePhysics:
         self._target = np.array(robot.standing_q, dtype=np.float64)
         self._imu = (0.0, 0.0)
         self._up: FloatArray | None = None
+        self._gyro: FloatArray | None = None
 
     def set_target(self, q_rad: ArrayLike) -> None:
         q = np.array(q_rad, dtype=np.float64)
@@ -113,12 +114,12 @@ class LivePhysics:
             self.fell = True
             self.fall_time_s = round(sim.time, 4)
         imu = sim.imu_inclination()
-        R = sim.data.xmat[self.robot.root_body].reshape(3, 3)
-        g = np.asarray(sim.model.opt.gravity, dtype=np.float64)
-        up = R.T @ (-g / max(float(np.linalg.norm(g)), 1e-12))  # the world's up in the torso frame
+        up = sim.imu_up()
+        gyro = sim.gyro()
         with self._lock:
             self._imu = imu
             self._up = up
+            self._gyro = gyro
 
     def imu_rp(self) -> tuple[float, float]:
         """Roll and pitch (rad) of the torso as of the latest step."""
@@ -129,6 +130,11 @@ class LivePhysics:
         """The world's up (3,) in the torso frame as of the latest step (None before the first)."""
         with self._lock:
             return None if self._up is None else self._up.copy()
+
+    def gyro(self) -> FloatArray | None:
+        """The torso's angular velocity (3,) rad/s in its frame as of the latest step (None before the first)."""
+        with self._lock:
+            return None if self._gyro is None else self._gyro.copy()
 
     def summary(self) -> dict[str, Any]:
         return {
