@@ -182,32 +182,6 @@ def test_no_single_leg_support_from_a_bend_or_a_crouch() -> None:
         assert single.any() == expect_single, name
 
 
-def test_single_support_ends_when_the_support_leg_crouches_to_keep_the_swing_foot_down() -> None:
-    """The operator lifts a foot with a straight leg swung forward (UTKinect s10 e01 at 73 s). While the weight
-    leaves that foot, only the support leg's drop keeps it on the floor; left alone, it crouched the robot to
-    56° of knee on one leg, which then fell. Now single support ends once the robot's support knee passes
-    twice ``single_max_flex_deg``, and does not start again until the operator's feet meet."""
-    pipe = Pipeline(ROBOT)
-    legs = pipe.retargeter.legs
-    s = pipe.settings.balance
-    q0 = pipe.run(choreography([MOVES[0]])).q_unbalanced[0]
-    T = 200
-    t = np.arange(T) / 50.0
-    q = np.repeat(q0[None], T, axis=0)
-    hip = legs["l"].idx[2]
-    q[:, hip] = q0[hip] + np.deg2rad(-25.0) * np.clip((np.arange(T) - 20) / 30, 0, 1)  # M-bot: flexion < 0
-    b = Balancer(ROBOT, pipe.retargeter, s).run(q, t, _lift_heights(T, 25, T))
-    knee = np.degrees(np.abs(b.q[:, legs["r"].idx[3]]))
-    single = np.nonzero(b.support == 2)[0]  # on the right foot
-    assert len(single) > 0  # single support started, the support leg straight
-    assert knee[single].max() < 2 * s.single_max_flex_deg + s.leg_rate_deg_s / 50.0
-    assert knee[: single[0]].max() < 2 * s.single_max_flex_deg  # the crouch came in single support
-    assert (b.support[single[-1] + 1 :] == 0).all() and T - single[-1] > 100  # back on both feet, and stays
-    feet_meet = _lift_heights(T, 25, 110)
-    again = Balancer(ROBOT, pipe.retargeter, s).run(q, t, feet_meet + _lift_heights(T, 140, T))
-    assert (again.support[140:] == 2).any()  # once the feet met, a new lift may stand on one leg again
-
-
 def test_the_legs_move_no_faster_than_the_rate_limit_and_together() -> None:
     """A jump of the legs (a squat entered at once) is spread over time: no leg joint faster than
     ``leg_rate_deg_s``, all twelve scaled by one factor (the soles keep their relation while it binds)."""

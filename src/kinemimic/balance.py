@@ -33,11 +33,7 @@ Beyond the paper's sketch:
   has moved. So single support starts only with the support leg nearly straight, hip and knee within
   ``single_max_flex_deg`` (a flexed support hip or knee is a bend, a crouch or a lunge), after a lift held
   ``debounce_s`` (0.5 s), and the weight moves over ``handover_s`` (1.0 s); it ends, back onto both feet,
-  once the support leg flexes beyond twice that (a robot crouched on one leg topples: UTKinect pick-ups), in
-  the imitation or in the robot's own support knee. The second came from UTKinect s10 e01 at 73 s: the operator
-  swings a straight leg forward, whose foot then reaches the floor only through the support leg's drop, so
-  the robot crouched to 60° of knee on one leg and fell at 50 Hz. It now goes back onto both feet and stays
-  there until the operator's feet meet (``tests/test_balance.py``). A
+  once the support leg flexes beyond twice that (a robot crouched on one leg topples: UTKinect pick-ups). A
   faster handover fell more, not less (0.4 s: 66 of 270 MSR Action3D recordings against 42 at 0.8 s): the
   smooth shift's peak COM acceleration, 6·d/T², moves the ZMP by h/g·a, about 7 mm at 0.8 s for d ≈ 35 mm,
   h ≈ 0.2 m, but 27 mm at 0.4 s, nearly the sole's half width. The falls left after the trunk's window and

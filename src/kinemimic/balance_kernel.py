@@ -34,8 +34,7 @@ S_LAND = 38
 S_LANDED = 39
 S_LIFT = 40
 S_CATCH = 41
-S_CROUCHED = 42
-STATE_SIZE = 43
+STATE_SIZE = 42
 DOUBLE, LEFT, RIGHT = 0, 1, 2
 STABLE, LIMIT, CORRECTED = 0, 1, 2
 
@@ -269,17 +268,10 @@ def balance_frame(q_row, t_i, h_l, h_r, face, edge, imu_r, imu_p, has_imu, com_r
     d = dh - st[S_BASE]
     sup = int(st[S_SUPPORT])
     wl_now, wr_now = st[S_WL], st[S_WR]
-    # the robot's own support knee bent past the limit last frame: the support leg's drop, which keeps a swing
-    # foot on the floor while the weight leaves it, crouched the robot on that leg (a straight swing leg swung
-    # forward reaches the floor only so); back on both feet, and no new single support until the feet meet
-    crouched = sup != DOUBLE and abs(st[S_QPREV + (3 if sup == LEFT else 9)]) > 2.0 * single_max_flex
     if sup == DOUBLE:
         if abs(d) < single_off:
             st[S_BASE] += min(dt / baseline_tau, 1.0) * d
-            st[S_CROUCHED] = 0.0
         want = RIGHT if d > single_on else (LEFT if d < -single_on else DOUBLE)
-        if st[S_CROUCHED] > 0.0:
-            want = DOUBLE
         # a bend, a crouch or a lunge (the support leg's hip or knee flexed) is no stance to stand on one leg from
         if want != DOUBLE and _flexion(q_row, leg_idx, leg_lo, leg_hi, 0 if want == LEFT else 1) > single_max_flex:
             want = DOUBLE
@@ -300,7 +292,6 @@ def balance_frame(q_row, t_i, h_l, h_r, face, edge, imu_r, imu_p, has_imu, com_r
         # a squat or a deep bend on the support leg: back onto both feet (Kinect's ankles part when the
         # operator bends down, and a robot crouched on one leg topples)
         or _flexion(q_row, leg_idx, leg_lo, leg_hi, 0 if sup == LEFT else 1) > 2.0 * single_max_flex
-        or crouched
         or trusted < 0.5
         or st[S_LANDED] > 0.0
     ):
@@ -313,8 +304,6 @@ def balance_frame(q_row, t_i, h_l, h_r, face, edge, imu_r, imu_p, has_imu, com_r
             st[S_WANT] = DOUBLE
             st[S_PEND] = 0.0
             st[S_LANDED] = 0.0
-            if crouched:
-                st[S_CROUCHED] = 1.0
     st[S_SUPPORT] = sup
     rate = dt / max(handover, 1e-6)
     tl = 1.0 if sup == LEFT else 0.0
