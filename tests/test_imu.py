@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from kinemimic.errors import ConfigError
-from kinemimic.imu import GroundTilt, ImuSettings, rotation_rp
+from kinemimic.imu import GroundTilt, ImuSettings, inside_convex, rotation_rp
 from kinemimic.motion import JointCommand
 from kinemimic.pipeline import Pipeline
 from kinemimic.robot import RobotModel
@@ -53,6 +53,15 @@ def _leaning(lean_deg: float) -> np.ndarray:
     for role in ("l_ankle_pitch", "r_ankle_pitch"):
         q[ROBOT.roles[role]] += np.radians(lean_deg)
     return q
+
+
+def test_inside_convex_is_the_distance_to_the_nearest_edge() -> None:
+    # two 1 x 1 squares side by side, 2 apart: their hull is 1 x 4, corners in any order
+    squares = np.array([[0, 0], [1, 0], [1, 1], [0, 1], [3, 1], [3, 0], [4, 0], [4, 1]], dtype=float)
+    assert inside_convex(squares, np.array([2.0, 0.5])) == pytest.approx(0.5)  # between the soles: inside
+    assert inside_convex(squares, np.array([3.9, 0.4])) == pytest.approx(0.1)
+    assert inside_convex(squares, np.array([2.0, 1.2])) < 0
+    assert inside_convex(squares[:4], np.array([2.0, 0.5])) < 0
 
 
 @pytest.mark.parametrize("lean_deg", [0.0, 3.0])

@@ -26,7 +26,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from kinemimic.errors import ConfigError
 from kinemimic.robot.model import RobotModel
-from kinemimic.sim.physics import CONTROL_DT, convex_hull, signed_distance
+from kinemimic.sim.physics import CONTROL_DT
 
 FloatArray = NDArray[np.float64]
 
@@ -55,12 +55,30 @@ class ImuSettings:
 
 def rotation_rp(a: FloatArray, b: FloatArray) -> tuple[float, float]:
     """The (roll, pitch) rad — about x and y — of the smallest rotation taking unit vector ``a`` onto ``b``."""
-    axis = np.cross(a, b)
-    s = float(np.linalg.norm(axis))
+    ax, ay, az = float(a[0]), float(a[1]), float(a[2])
+    bx, by, bz = float(b[0]), float(b[1]), float(b[2])
+    cx, cy, cz = ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
+    s = math.sqrt(cx * cx + cy * cy + cz * cz)
     if s < 1e-12:
         return 0.0, 0.0
-    angle = math.atan2(s, float(np.dot(a, b)))
-    return float(axis[0] / s * angle), float(axis[1] / s * angle)
+    angle = math.atan2(s, ax * bx + ay * by + az * bz)
+    return cx / s * angle, cy / s * angle
+
+
+def inside_convex(points: FloatArray, p: FloatArray) -> float:
+    """How far (m) 2-D point ``p`` lies inside the convex hull of ``points`` (k, 2): the least distance to the
+    lines of its edges (negative outside, there only a bound). No loops: an edge is a pair of points with
+    every point on its left."""
+    d = points[None, :, :] - points[:, None, :]  # d[i, j] = p_j - p_i
+    rel = points[None, None, :, :] - points[:, None, None, :]  # p_k - p_i
+    side = d[:, :, None, 0] * rel[..., 1] - d[:, :, None, 1] * rel[..., 0]
+    length = np.hypot(d[..., 0], d[..., 1])
+    edge = (length > 1e-9) & (side >= -1e-12 * np.maximum(length, 1.0)[..., None]).all(axis=2)
+    if not edge.any():
+        return -math.inf
+    q = p[None, :] - points  # p - p_i
+    dist = (d[..., 0] * q[:, None, 1] - d[..., 1] * q[:, None, 0]) / np.where(edge, length, 1.0)
+    return float(dist[edge].min())
 
 
 class GroundTilt:
@@ -80,7 +98,9 @@ class GroundTilt:
         self._sites = np.array([robot.sites["l_sole"], robot.sites["r_sole"]])
         self._bodies = np.array([int(m.site_bodyid[s]) for s in self._sites])
         self._mass = np.asarray(m.body_mass, dtype=np.float64)
-        self._half = (robot.sole_half_length_m, robot.sole_half_width_m)
+        self._mass_sum = float(self._mass.sum())
+        self._corner_x = robot.sole_half_length_m * np.array([-1.0, 1.0, 1.0, -1.0])
+        self._corner_y = robot.sole_half_width_m * np.array([-1.0, -1.0, 1.0, 1.0])
         self._alpha = min(self.dt_s / self.settings.time_constant_s, 1.0)
         self._limit = math.radians(self.settings.limit_deg)
         self._max_turn = math.radians(self.settings.max_rate_deg_s) * self.dt_s
@@ -104,24 +124,20 @@ class GroundTilt:
 
     def _com_inside(self, d: mujoco.MjData, up: FloatArray, n: FloatArray, feet: list[int]) -> float:
         """How far (m) inside the support soles ``feet`` the model's COM falls, projected along ``up`` onto
-        the plane of normal ``n`` through the first sole's centre."""
-        com = (self._mass[:, None] * d.xipos).sum(axis=0) / self._mass.sum()
+        the plane of normal ``n`` through the first sole's centre (negative: outside)."""
+        com = self._mass @ d.xipos / self._mass_sum
         o = d.site_xpos[self._sites[feet[0]]]
         along = float(up @ n)
         if along < 0.5:
             return -math.inf
         p = com - up * (float((com - o) @ n) / along)
-        R = d.xmat[self._bodies[feet[0]]].reshape(3, 3)
-        ex, ey = R[:, 0], R[:, 1]
-        pts = []
-        for k in feet:
-            Rk = d.xmat[self._bodies[k]].reshape(3, 3)
-            c = d.site_xpos[self._sites[k]]
-            for sx in (-1.0, 1.0):
-                for sy in (-1.0, 1.0):
-                    corner = c + sx * self._half[0] * Rk[:, 0] + sy * self._half[1] * Rk[:, 1]
-                    pts.append(((corner - o) @ ex, (corner - o) @ ey))
-        return signed_distance(np.array(((p - o) @ ex, (p - o) @ ey)), convex_hull(np.array(pts)))
+        R = d.xmat[self._bodies[feet]].reshape(-1, 3, 3)
+        c = d.site_xpos[self._sites[feet]]
+        # the soles' corners (4 per sole), then in the first sole's plane axes
+        corners = (c[:, None, :] + self._corner_x[None, :, None] * R[:, None, :, 0]
+                   + self._corner_y[None, :, None] * R[:, None, :, 1]).reshape(-1, 3) - o  # fmt: skip
+        axes = R[0][:, :2]
+        return inside_convex(corners @ axes, (p - o) @ axes)
 
     def update(
         self, up_measured: ArrayLike, q_commanded: ArrayLike, gyro: ArrayLike | None = None
