@@ -35,7 +35,7 @@ FloatArray = NDArray[np.float64]
 class ImuSettings:
     """``time_constant_s``: the low-pass filter of the ground's inclination; ``limit_deg``: the largest
     inclination corrected; ``max_rate_deg_s``: above this gyroscope rate (or turn of the commanded support
-    sole) the estimate is held; ``double_support_m``: soles closer in height than this are both support;
+    sole) the estimate is held; ``double_support_m``: soles this close to one plane are both support;
     ``com_inside_m``: the estimate is held unless the COM, projected along the measured up onto the support
     soles' plane, lies this far inside them (a sole lies flat only with the weight over it)."""
 
