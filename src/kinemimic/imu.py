@@ -47,10 +47,12 @@ class ImuSettings:
     com_inside_m: float = 0.01
 
     def __post_init__(self) -> None:
-        for name in ("time_constant_s", "limit_deg", "max_rate_deg_s", "double_support_m", "com_inside_m"):
+        for name in ("time_constant_s", "limit_deg", "max_rate_deg_s", "double_support_m"):
             v = getattr(self, name)
-            if not (math.isfinite(v) and v >= 0 and (v > 0 or name == "com_inside_m")):
+            if not (math.isfinite(v) and v > 0):
                 raise ConfigError(f"IMU settings: {name}={v} must be a positive number")
+        if not (math.isfinite(self.com_inside_m) and self.com_inside_m >= 0):
+            raise ConfigError(f"IMU settings: com_inside_m={self.com_inside_m} must be a number >= 0")
 
 
 def rotation_rp(a: FloatArray, b: FloatArray) -> tuple[float, float]:
@@ -113,8 +115,11 @@ class GroundTilt:
 
     def sole_normals(self, q: ArrayLike) -> tuple[FloatArray, FloatArray]:
         """The soles' normals (2, 3) and centres (2, 3) in the torso frame at joint angles ``q`` (n,)."""
-        d = self._fk(q)
-        return d.xmat[self._bodies].reshape(2, 3, 3)[:, :, 2].copy(), d.site_xpos[self._sites].copy()
+        normals, centres = self._soles(self._fk(q))
+        return normals.copy(), centres.copy()
+
+    def _soles(self, d: mujoco.MjData) -> tuple[FloatArray, FloatArray]:
+        return d.xmat[self._bodies].reshape(2, 3, 3)[:, :, 2], d.site_xpos[self._sites]
 
     def _fk(self, q: ArrayLike) -> mujoco.MjData:
         d = self._data
@@ -145,8 +150,7 @@ class GroundTilt:
         up = np.asarray(up_measured, dtype=np.float64)
         up = up / max(float(np.linalg.norm(up)), 1e-12)
         d = self._fk(q_commanded)
-        normals = d.xmat[self._bodies].reshape(2, 3, 3)[:, :, 2]
-        centres = d.site_xpos[self._sites]
+        normals, centres = self._soles(d)
         n = normals.sum(axis=0)
         n /= max(float(np.linalg.norm(n)), 1e-12)
         feet = [0, 1]

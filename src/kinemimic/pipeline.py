@@ -143,7 +143,6 @@ class Pipeline:
         self._up_state = np.zeros(pipeline_kernel.UP_STATE_SIZE)
         self._bstate = BalanceState()
         self._last: JointCommand | None = None
-        self.last_up_robot: FloatArray = np.array([0.0, 0.0, 1.0])
         self.limit_hits = 0
 
     # ------------------------------------------------------------------------------------------------ core
@@ -253,7 +252,6 @@ class Pipeline:
         )
         self.limit_hits += int(limited.sum())
         self._last = cmd
-        self.last_up_robot = bal.v[0].copy()
         return cmd
 
     def hold(self, t: float) -> JointCommand:

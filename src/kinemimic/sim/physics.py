@@ -29,7 +29,7 @@ FALL_HEIGHT_FRACTION = 0.6
 NEAR_FLOOR_M = 0.004
 
 
-def convex_hull(points: FloatArray) -> FloatArray:
+def _hull(points: FloatArray) -> FloatArray:
     """Convex hull (k, 2) counter-clockwise of 2-D points (monotone chain)."""
     pts = np.unique(np.round(points, 9), axis=0)
     if len(pts) <= 2:
@@ -229,7 +229,7 @@ class Simulation:
         com = self.com()
         g = self.model.opt.gravity
         proj = com[:2] - g[:2] * (com[2] / g[2]) if g[2] < 0 else com[:2]
-        return signed_distance(proj, convex_hull(near[:, :2]))
+        return signed_distance(proj, _hull(near[:, :2]))
 
     def sole_positions(self) -> FloatArray:
         d = self.data
