@@ -82,8 +82,9 @@ def test_motion_file_faults(tmp_path: Path) -> None:
     with pytest.raises(InputFormatError, match="no such file"):
         Motion.load(tmp_path / "none.npz")
     (tmp_path / "junk.npz").write_bytes(b"not a zip")
-    with pytest.raises(InputFormatError, match="junk.npz"):
+    with pytest.raises(InputFormatError, match="junk.npz") as err:
         Motion.load(tmp_path / "junk.npz")
+    assert "not a .npz archive" in str(err.value) and "pickle" not in str(err.value)
     m = _motion()
     p = m.save(tmp_path / "v.npz")
     z = dict(np.load(p))

@@ -202,6 +202,8 @@ class Motion:
         path = Path(path)
         if not path.exists():
             raise InputFormatError(path, None, "no such file")
+        if not zipfile.is_zipfile(path):
+            raise InputFormatError(path, None, "not a kinemimic motion file (not a .npz archive)")
         try:
             with np.load(path, allow_pickle=False) as z:
                 data = {k: z[k] for k in z.files}
