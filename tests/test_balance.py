@@ -546,8 +546,55 @@ def test_a_released_swing_foot_clears_the_floor_and_the_knee_lift_stands(shared:
     low = Pipeline(ROBOT, _settings(True, swing_clearance_m=0.0)).run(seq)
     now = Pipeline(ROBOT).run(seq)
     assert _swing_clearance(low).min() < 0.75 * clear
-    assert _swing_clearance(now).min() > 0.9 * clear
+    # 17 mm at the least: the support leg straightens slowly after release, and while the swing hip yaws 40°
+    # the swing leg's shortening lags a few frames behind under the legs' one rate limit
+    assert _swing_clearance(now).min() > 0.8 * clear
     assert all(simulate_motion(low.motion, ROBOT, seed=sd).fell for sd in (0, 1, 2))
     for sd in (0, 1, 2):
         rep = simulate_motion(now.motion, ROBOT, seed=sd)
         assert not rep.fell, (sd, rep.summary())
+
+
+_UNBOUNDED = {"bounded_crouch": False, "single_max_crouch_deg": 180.0, "land_reach_m": None}
+
+
+def _support_knee_at_starts(res, legs) -> np.ndarray:  # type: ignore[no-untyped-def]
+    """The robot's support knee (deg, its command the frame before) at each start of single support."""
+    sup, q = res.balance.support, res.motion.q
+    starts = np.nonzero((sup[1:] != 0) & (sup[:-1] == 0))[0] + 1
+    return np.array([np.degrees(abs(q[i - 1, legs["l" if sup[i] == 1 else "r"].idx[3]])) for i in starts])
+
+
+@pytest.mark.slow
+def test_no_single_support_from_a_robot_already_crouched_on_that_leg(shared: Path) -> None:
+    """UTKinect s02 e02: in double support the legs' levelling bends the robot's right knee to 43° while the
+    operator's stays straight; a handover from there let the robot go on a knee bent 64-71°, and it fell
+    over its support foot's outer edge. Single support now waits for the robot's own support knee to be
+    within ``single_max_crouch_deg``."""
+    from kinemimic.sources import load
+
+    seq = load(shared / "data" / "utkinect" / "joints_s02_e02.txt")
+    limit = BalanceSettings().single_max_crouch_deg
+    before = Pipeline(ROBOT, _settings(True, **_UNBOUNDED))
+    now = Pipeline(ROBOT)
+    assert _support_knee_at_starts(before.run(seq), before.retargeter.legs).max() > limit
+    knees = _support_knee_at_starts(now.run(seq), now.retargeter.legs)
+    assert len(knees) >= 3 and knees.max() <= limit
+
+
+@pytest.mark.slow
+def test_a_straight_leg_swung_forward_is_handed_over_without_a_fall(shared: Path) -> None:
+    """UTKinect s10 e01 at the live loop's 50 Hz swings a straight leg forward and out, from one foot to the
+    other. The handover crouched the support knee to 60°; released, the support leg straightened within a
+    fifth of a second and the robot fell backward (backlash draw 1), and as the weight came back the straight
+    swing leg could be brought down only by crouching the support leg again. With the support leg's crouch
+    bounded and slowed after release, and a swing leg that cannot reach the floor landing first, it stands."""
+    from kinemimic.sources import load
+
+    seq = load(shared / "data" / "utkinect" / "joints_s10_e01.txt").resampled(50.0)
+    before = Pipeline(ROBOT, _settings(True, **_UNBOUNDED)).run(seq)
+    now = Pipeline(ROBOT).run(seq)
+    assert (now.balance.support != 0).mean() > 0.05  # it still stands on one leg (a tenth of the time)
+    assert simulate_motion(before.motion, ROBOT, seed=1).fell
+    rep = simulate_motion(now.motion, ROBOT, seed=1)
+    assert not rep.fell, rep.summary()

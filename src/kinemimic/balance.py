@@ -118,6 +118,23 @@ Beyond the paper's sketch:
   draws) this took MSRC-12 / UTKinect whole sequences from 2 / 15 falls to 0 / 5 (0.6 s: 0 / 11; the trunk
   held to 90°/s or 45°/s instead: 1 / 10 either way), for about 0.2° of fidelity on MSRC-12 and MSR Action3D
   and 0.6° on UTKinect.
+- **The support leg's crouch, bounded** (``bounded_crouch``, ``single_max_crouch_deg`` 40°, ``land_reach_m``
+  25 mm): a handover crouches the support knee, since the robot tilts over its ankles toward the support foot
+  and the swing foot, held on the floor until release, is reached down by shortening the support leg: about
+  50° of knee with both legs straight, 60–70° under a lifted knee or a straight leg swung forward. The falls
+  left at 50 Hz came from letting the swing foot go with the robot crouched so on one leg. UTKinect s10 e01
+  swings a straight leg forward: its support leg straightened within a fifth of a second of release, and the
+  robot fell backward; as the weight came back, the straight swing leg could be brought down only by
+  crouching the support leg again. In s02 e02 the legs' levelling in double support had crouched the support
+  knee to 42° before single support began, and it was let go at 64–71°. Now the support leg's shortening for a
+  held swing foot is at most ``max_support_drop_m`` in all, and after release it straightens at half
+  ``drop_fade_m_s``; single support does not start while the robot's own support knee is bent past 40°; and
+  single support that ends with a swing leg that could not reach the floor by straightening by more than
+  25 mm lands first, as a high swing foot does. MSRC-12 and UTKinect whole sequences, three draws: at 50 Hz
+  0 / 1 / 0 falls before, 0 / 0 / 0 now; at their own rate 0 / 0 / 0 either way. Each part alone moved the
+  falls rather than removing them (the landing alone: 3; the fade alone: s10 e01 fell 10 s later; a 30°
+  threshold: 5, s05 e01 falling on four of six runs as its single support started later, under a far higher
+  lift).
 
 No iterations: every step is a few vector products. The per-frame mathematics is compiled
 (:mod:`kinemimic.balance_kernel`); this module holds the settings, the state and the driver.
@@ -172,6 +189,15 @@ class BalanceSettings:
     at once) for at most a second. None turns the landing off.
     ``swing_clearance_m``: once released, the swing foot rises to at least this far off the support sole's plane
     (along V) even where the imitation holds it lower (0: as imitated).
+    ``land_reach_m``: single support that ends with a swing leg which could not reach the floor by straightening
+    by more than this (a straight leg swung forward or out) lands first too, as a high swing foot does (None:
+    only the height counts).
+    ``single_max_crouch_deg``: single support does not start while the robot's own support knee (its last
+    command) is bent beyond this (180: no check).
+    ``bounded_crouch``: the support leg's crouch for a swing foot held on the floor is at most
+    ``max_support_drop_m`` in all, and once that foot is released the support leg straightens at half
+    ``drop_fade_m_s`` (False: the lengthened swing leg's excess comes off the support leg whole, and it
+    straightens as the swing foot rises).
     """
 
     enabled: bool = True
@@ -202,7 +228,10 @@ class BalanceSettings:
     land_hz: float = 2.0
     land_done_deg: float = 3.0
     land_catch_hz: float | None = 3.0
+    land_reach_m: float | None = 0.025
     swing_clearance_m: float = 0.02
+    single_max_crouch_deg: float = 40.0
+    bounded_crouch: bool = True
 
 
 @dataclass(frozen=True)
@@ -288,8 +317,8 @@ class Balancer:
              float(s.trust_rate_s[0]), float(s.trust_rate_s[1]), float(s.trust_follow_hz)),
             float(np.deg2rad(s.support_yaw_rate_deg_s)) if s.support_yaw_rate_deg_s is not None else 0.0,
             (float(s.land_lift_m or 0.0), float(s.land_hz), float(np.deg2rad(s.land_done_deg)),
-             float(s.land_catch_hz or 0.0)),
-            float(s.swing_clearance_m),
+             float(s.land_catch_hz or 0.0), float(s.land_reach_m or 0.0)),
+            float(s.swing_clearance_m), float(np.deg2rad(s.single_max_crouch_deg)), bool(s.bounded_crouch),
         )  # fmt: skip
         assert len(self.params) == len(balance_kernel.PARAMS)
 

@@ -24,7 +24,9 @@ from kinemimic.vec import rotate as vrot
 # relative yaw (NaN: none yet), then how far the operator's legs are trusted (NaN: not yet) and the legs'
 # joints last followed from them (left six, right six), then whether a high swing foot is being brought down
 # (1), whether it has been (1, until back on both feet), the swing foot's height last frame, and whether the
-# legs are still catching up with the imitation after a landing (1; for each flag 0 or NaN: no)
+# legs are still catching up with the imitation after a landing (1; for each flag 0 or NaN: no), then how much of
+# that height the swing leg could not take back by straightening, and the support leg's shortening for the held
+# swing foot (for the left foot held, for the right)
 S_SUPPORT, S_WL, S_WR, S_T, S_BASE, S_WANT, S_PEND, S_DROP_L, S_DROP_R, S_DROP_T = range(10)
 S_QPREV = 10
 S_STANCE = 22
@@ -34,7 +36,9 @@ S_LAND = 38
 S_LANDED = 39
 S_LIFT = 40
 S_CATCH = 41
-STATE_SIZE = 42
+S_REACH = 42
+S_KEEP = 43
+STATE_SIZE = 45
 DOUBLE, LEFT, RIGHT = 0, 1, 2
 STABLE, LIMIT, CORRECTED = 0, 1, 2
 
@@ -72,7 +76,7 @@ PARAMS = (
     "debounce", "baseline_tau", "handover", "release_at", "max_drop", "drop_fade", "inset_m", "ball_radius",
     "center_com", "sole_hl", "sole_hw", "single_max_flex", "leg_rate", "max_step", "standing", "fk", "anc_ids",
     "stance_rate", "stance_yaw_rate", "feet_gap", "trust", "support_yaw_rate", "land",
-    "swing_clearance",
+    "swing_clearance", "single_max_crouch", "bounded_crouch",
 )  # fmt: skip
 # where the helpers below find their settings in that tuple
 _LEG_L, _CENTER_COM, _SOLE_HW, _FK, _ANC_IDS, _STANCE_RATE, _STANCE_YAW_RATE, _FEET_GAP = (
@@ -208,7 +212,7 @@ def balance_frame(q_row, t_i, h_l, h_r, face, edge, imu_r, imu_p, has_imu, com_r
     (leg_idx, leg_w, leg_lo, leg_hi, leg_t0, leg_s0, leg_n0, leg_L, single_on, single_off, debounce,
      baseline_tau, handover, release_at, max_drop, drop_fade, inset_m, ball_radius, center_com, sole_hl, sole_hw,
      single_max_flex, leg_rate, max_step, standing, fk, anc_ids, stance_rate, _, _,
-     trust_p, support_yaw_rate, land_p, swing_clear) = bp  # fmt: skip
+     trust_p, support_yaw_rate, land_p, swing_clear, single_max_crouch, bounded) = bp  # fmt: skip
     ank, hip, dhat, D, D0, Lk = scr[0], scr[1], scr[2], scr[3], scr[4], scr[5]
     drop_last = st[S_DROP_T] if not math.isnan(st[S_DROP_T]) else t_i
     # ---- support phase (the operator's feet heights, baseline, debounce, hysteresis, handover)
@@ -221,7 +225,7 @@ def balance_frame(q_row, t_i, h_l, h_r, face, edge, imu_r, imu_p, has_imu, com_r
     # returns (slowly); no single support starts without it
     trusted = 1.0
     trust_on, face_lo, face_hi, edge_lo, edge_hi, trust_fall, trust_rise, follow_hz = trust_p
-    land_lift, land_hz, land_done, land_catch_hz = land_p
+    land_lift, land_hz, land_done, land_catch_hz, land_reach = land_p
     follow = 1.0
     if trust_on > 0.0:
         raw = min(1.0 - _smooth01((face - face_lo) / (face_hi - face_lo)),
@@ -254,7 +258,8 @@ def balance_frame(q_row, t_i, h_l, h_r, face, edge, imu_r, imu_p, has_imu, com_r
                 q_row[jj] = h
         if landing or f_k < 1.0:
             _fk(q_row, bp, scr, com_row, anc_row)
-        if landing and (st[S_LIFT] < land_lift or gap < land_done):
+        low = st[S_LIFT] < land_lift and not (land_reach > 0.0 and st[S_REACH] > land_reach)
+        if landing and (low or gap < land_done):
             # the swing foot is low (or the legs stand): the weight returns to both feet as usual, and the legs
             # catch up with the imitation for at most a second
             st[S_LAND] = 0.0
@@ -274,6 +279,10 @@ def balance_frame(q_row, t_i, h_l, h_r, face, edge, imu_r, imu_p, has_imu, com_r
         want = RIGHT if d > single_on else (LEFT if d < -single_on else DOUBLE)
         # a bend, a crouch or a lunge (the support leg's hip or knee flexed) is no stance to stand on one leg from
         if want != DOUBLE and _flexion(q_row, leg_idx, leg_lo, leg_hi, 0 if want == LEFT else 1) > single_max_flex:
+            want = DOUBLE
+        # nor is a robot already crouched on that leg (its last command: the feet levelled over a step): the
+        # handover crouches it further, and it is let go on a knee bent 65-70°
+        if want != DOUBLE and abs(st[S_QPREV + (0 if want == LEFT else 6) + 3]) > single_max_crouch:
             want = DOUBLE
         if trusted < 0.9:
             want = DOUBLE
@@ -295,7 +304,8 @@ def balance_frame(q_row, t_i, h_l, h_r, face, edge, imu_r, imu_p, has_imu, com_r
         or trusted < 0.5
         or st[S_LANDED] > 0.0
     ):
-        if land_lift > 0.0 and not st[S_LANDED] > 0.0 and st[S_LIFT] > land_lift and max(wl_now, wr_now) >= 1.0:
+        high = st[S_LIFT] > land_lift or (land_reach > 0.0 and st[S_REACH] > land_reach)
+        if land_lift > 0.0 and not st[S_LANDED] > 0.0 and high and max(wl_now, wr_now) >= 1.0:
             # the swing foot is high: it comes down first (above), still on one foot
             st[S_LAND] = 1.0
         else:
@@ -374,11 +384,17 @@ def balance_frame(q_row, t_i, h_l, h_r, face, edge, imu_r, imu_p, has_imu, com_r
         v0 = (0.0, 0.0, 1.0)
     lift_l = dot(sub(a_l0, a_r0), v0)
     st[S_LIFT] = 0.0
+    st[S_REACH] = 0.0
     if w_single > 0.0:
         # the swing foot's height above the support sole, along the direction from that foot to the COM (the
         # V the ankles turn to on one foot)
-        h_s = dot(sub(a_l0, a_r0), unit(sub(c, a_l0 if wl > wr else a_r0)))
+        u_s = unit(sub(c, a_l0 if wl > wr else a_r0))
+        h_s = dot(sub(a_l0, a_r0), u_s)
         st[S_LIFT] = h_s if wr > wl else -h_s
+        # and how much of that height its leg cannot take back by straightening along its line (a straight leg
+        # swung forward or out): that much would have to come off the support leg
+        ksw = 0 if wr > wl else 1
+        st[S_REACH] = st[S_LIFT] - (Lk[ksw] - D0[ksw]) * max(-dot(dhat[ksw], u_s), 0.0)
     rel = release_at
     for k in range(2):
         o = 1 - k
@@ -391,7 +407,17 @@ def balance_frame(q_row, t_i, h_l, h_r, face, edge, imu_r, imu_p, has_imu, com_r
         D[k] = min(max(want_d, 0.05 * Lk[k]), Lk[k])
         _set(ank, k, axpy(hip[k], D[k], dhat[k]))
         cos_o = max(-dot(dhat[o], v0), 0.2)
-        D[o] = min(max(D[o] - spare * cos_k / cos_o, 0.05 * Lk[o]), Lk[o])
+        # the other leg's shortening for it; ``bounded``: at most ``max_drop`` (with the drop below), and once the
+        # swing foot is released it fades at half ``drop_fade`` (the held foot rises to its lift within a few
+        # frames, and a support leg straightened as fast on one foot threw the robot)
+        short_o = spare * cos_k
+        if bounded:
+            short_o = min(short_o, max_drop)
+            prev_keep = st[S_KEEP + k] if not math.isnan(st[S_KEEP + k]) else 0.0
+            if w_single >= rel and w_other > (wl if k == 0 else wr):
+                short_o = max(short_o, prev_keep - 0.5 * drop_fade * max(t_i - drop_last, 0.0))
+        st[S_KEEP + k] = short_o if bounded else 0.0
+        D[o] = min(max(D[o] - short_o / cos_o, 0.05 * Lk[o]), Lk[o])
         _set(ank, o, axpy(hip[o], D[o], dhat[o]))
 
     # ---- V (eq. 3), single-leg V, the side-fall test (eq. 4-6)
@@ -456,9 +482,11 @@ def balance_frame(q_row, t_i, h_l, h_r, face, edge, imu_r, imu_p, has_imu, com_r
         _set(ank, k, axpy(hip[k], D[k], dhat[k]))
         cos_o = max(-dot(dhat[o], sole_up), 0.2)
         pre_release = active and (w_other < rel) and not fix
-        need = min(spare, max_drop) if pre_release else 0.0
+        kept_o = st[S_KEEP + k] if not math.isnan(st[S_KEEP + k]) else 0.0
+        need = min(spare, max(max_drop - kept_o, 0.0)) if pre_release else 0.0
         sd = S_DROP_L if k == 0 else S_DROP_R
-        st[sd] = max(need, st[sd] - drop_fade * max(t_i - drop_last, 0.0))
+        fade = 0.5 * drop_fade if bounded and w_single >= rel else drop_fade
+        st[sd] = max(need, st[sd] - fade * max(t_i - drop_last, 0.0))
         D[o] = min(max(D[o] - st[sd] / cos_o, 0.05 * Lk[o]), Lk[o])
         _set(ank, o, axpy(hip[o], D[o], dhat[o]))
         if st[sd] > need and (active or w_single < rel):
