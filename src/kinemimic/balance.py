@@ -126,12 +126,13 @@ Beyond the paper's sketch:
   swings a straight leg forward: its support leg straightened within a fifth of a second of release, and the
   robot fell backward; as the weight came back, the straight swing leg could be brought down only by
   crouching the support leg again. In s02 e02 the legs' levelling in double support had crouched the support
-  knee to 42° before single support began, and it was let go at 64–71°. Now the support leg's shortening for a
-  held swing foot is at most ``max_support_drop_m`` in all, and after release it straightens at half
-  ``drop_fade_m_s``; single support does not start while the robot's own support knee is bent past 40°; and
-  single support that ends with a swing leg that could not reach the floor by straightening by more than
-  25 mm lands first, as a high swing foot does. MSRC-12 and UTKinect whole sequences, three draws: at 50 Hz
-  0 / 1 / 0 falls before, 0 / 0 / 0 now; at their own rate 0 / 0 / 0 either way. Each part alone moved the
+  knee to 42° before single support began, and it was let go at 64–71°. Now the lengthened swing leg's
+  excess, which came off the support leg whole, counts against ``max_support_drop_m`` (30 mm, with the
+  drop), and after release the support leg straightens at half ``drop_fade_m_s``; single support does not
+  start while the robot's own support knee is bent past 40°; and single support that ends with a swing leg
+  that could not reach the floor by straightening by more than 25 mm lands first, as a high swing foot does.
+  MSRC-12 and UTKinect whole sequences, three draws: at 50 Hz 0 / 1 / 0 falls before, 0 / 0 / 0 now; at their
+  own rate 0 / 0 / 0 either way (MSR Action3D: none at either rate). Each part alone moved the
   falls rather than removing them (the landing alone: 3; the fade alone: s10 e01 fell 10 s later; a 30°
   threshold: 5, s05 e01 falling on four of six runs as its single support started later, under a far higher
   lift).
@@ -194,10 +195,10 @@ class BalanceSettings:
     only the height counts).
     ``single_max_crouch_deg``: single support does not start while the robot's own support knee (its last
     command) is bent beyond this (180: no check).
-    ``bounded_crouch``: the support leg's crouch for a swing foot held on the floor is at most
-    ``max_support_drop_m`` in all, and once that foot is released the support leg straightens at half
-    ``drop_fade_m_s`` (False: the lengthened swing leg's excess comes off the support leg whole, and it
-    straightens as the swing foot rises).
+    ``bounded_crouch``: the support leg's crouch for a swing foot held on the floor is capped, the lengthened
+    swing leg's excess and the drop together at ``max_support_drop_m`` (each measured along the COM's
+    direction when set), and once that foot is released the support leg straightens at half ``drop_fade_m_s``
+    (False: the excess comes off the support leg whole, and it straightens as the swing foot rises).
     """
 
     enabled: bool = True

@@ -280,8 +280,8 @@ def balance_frame(q_row, t_i, h_l, h_r, face, edge, imu_r, imu_p, has_imu, com_r
         # a bend, a crouch or a lunge (the support leg's hip or knee flexed) is no stance to stand on one leg from
         if want != DOUBLE and _flexion(q_row, leg_idx, leg_lo, leg_hi, 0 if want == LEFT else 1) > single_max_flex:
             want = DOUBLE
-        # nor is a robot already crouched on that leg (its last command: the feet levelled over a step): the
-        # handover crouches it further, and it is let go on a knee bent 65-70°
+        # nor is a robot already crouched on that leg (its last command; the legs' levelling in double support
+        # bends it): the handover crouches it further, and it was let go on a knee bent 65-70°
         if want != DOUBLE and abs(st[S_QPREV + (0 if want == LEFT else 6) + 3]) > single_max_crouch:
             want = DOUBLE
         if trusted < 0.9:
