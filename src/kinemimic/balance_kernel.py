@@ -482,8 +482,8 @@ def balance_frame(q_row, t_i, h_l, h_r, face, edge, imu_r, imu_p, has_imu, com_r
         _set(ank, k, axpy(hip[k], D[k], dhat[k]))
         cos_o = max(-dot(dhat[o], sole_up), 0.2)
         pre_release = active and (w_other < rel) and not fix
-        kept_o = st[S_KEEP + k] if not math.isnan(st[S_KEEP + k]) else 0.0
-        need = min(spare, max(max_drop - kept_o, 0.0)) if pre_release else 0.0
+        # what the first pass already took off the other leg for this one (written above, this frame)
+        need = min(spare, max(max_drop - st[S_KEEP + k], 0.0)) if pre_release else 0.0
         sd = S_DROP_L if k == 0 else S_DROP_R
         fade = 0.5 * drop_fade if bounded and w_single >= rel else drop_fade
         st[sd] = max(need, st[sd] - fade * max(t_i - drop_last, 0.0))
