@@ -1,11 +1,11 @@
-"""The sweep that chose the optimization baseline's weights (kinemimic.baseline.BaselineSettings defaults).
+"""The sweep that chose the optimization baseline's weights (kinemimic.bench.baseline.BaselineSettings defaults).
 
 Run: ``python benchmarks/baseline_mink.py [--robot R ...] [--files F.csv ...] [--stride 3] [--json OUT]``.
 
 For each setting of a small grid (hand cost, ankle cost, posture cost, damping; elbow and knee costs 1), the
 baseline retargets every ``stride``-th tracked frame of the given MSRC-12 recordings (default two: one arm
 gesture set per subject group, P1_2_5_p08 and P3_1_9_p10), each from a fresh start, and its fidelity is the
-mean over the eight limb segments of :func:`kinemimic.metrics.fidelity`. Prints one line per setting and the
+mean over the eight limb segments of :func:`kinemimic.bench.metrics.fidelity`. Prints one line per setting and the
 best five per robot. Tuned for fidelity only: the iteration count is printed, not optimised.
 """
 
@@ -27,9 +27,9 @@ GRID = {
 
 
 def main(argv: list[str] | None = None) -> int:
-    from kinemimic.baseline import BaselineSettings, MinkBaseline
     from kinemimic.bench import LIMB_SEGMENTS, load_robot
-    from kinemimic.metrics import fidelity
+    from kinemimic.bench.baseline import BaselineSettings, MinkBaseline
+    from kinemimic.bench.metrics import fidelity
     from kinemimic.shared import shared_dir
     from kinemimic.sources import load
 

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from kinemimic.voice_corpus import NON_COMMANDS
+from kinemimic.voice.corpus import NON_COMMANDS
 
 VOICES = "en-us,en-us+m3,en-us+f2,en-us+f4,en-gb"
 SPEEDS = (120, 140, 160)

@@ -47,7 +47,7 @@ def diagnose(item: tuple[str, str, str], balance_kw: dict | None = None, seed: i
     from pathlib import Path
 
     from kinemimic.balance import BalanceSettings
-    from kinemimic.metrics import fidelity
+    from kinemimic.bench.metrics import fidelity
     from kinemimic.pipeline import Pipeline, PipelineSettings
     from kinemimic.robot import RobotModel
     from kinemimic.sim import simulate_motion

@@ -30,7 +30,7 @@ def one(job: tuple[str, str, str, str, str, list[int], float]) -> dict:
     """One recording ``(dataset, path, robot, mode, balance JSON, seeds, rate)`` with balance on and off (rate
     0: as recorded)."""
     from kinemimic.balance import BalanceSettings
-    from kinemimic.metrics import fidelity
+    from kinemimic.bench.metrics import fidelity
     from kinemimic.pipeline import Pipeline, PipelineSettings
     from kinemimic.robot import RobotModel
     from kinemimic.sim import simulate_motion

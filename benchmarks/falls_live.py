@@ -4,7 +4,7 @@ simulated IMU fed back or not.
 
 Run: ``python benchmarks/falls_live.py [--datasets msrc12,utkinect] [--seeds 0] [--imu '[null, {}]']
 [--jobs 2]``. ``--imu`` lists IMU settings, one row each: ``null`` for no IMU feedback, or the fields of
-``kinemimic.imu.ImuSettings`` to change (``{}``: the defaults). A recording ends at its first fall.
+``kinemimic.balance.imu.ImuSettings`` to change (``{}``: the defaults). A recording ends at its first fall.
 """
 
 from __future__ import annotations
@@ -41,8 +41,8 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     datasets = args.datasets.split(",")
     seeds = [int(x) for x in args.seeds.split(",")]
+    from kinemimic.balance.imu import ImuSettings
     from kinemimic.errors import ConfigError
-    from kinemimic.imu import ImuSettings
 
     try:
         imus = json.loads(args.imu)

@@ -1,5 +1,5 @@
 """Fidelity per dataset and mode: every shared recording through the full pipeline (balance on), the metric of
-``kinemimic.metrics`` on the tracked frames, and the batch cost per frame.
+``kinemimic.bench.metrics`` on the tracked frames, and the batch cost per frame.
 
 Run: ``python benchmarks/fidelity_table.py [--robot mbot]``.
 """
@@ -14,7 +14,7 @@ import numpy as np
 
 
 def main(argv: list[str] | None = None) -> int:
-    from kinemimic.metrics import fidelity
+    from kinemimic.bench.metrics import fidelity
     from kinemimic.pipeline import Pipeline, PipelineSettings
     from kinemimic.robot import RobotModel
     from kinemimic.shared import RECORDINGS, recordings_of

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from kinemimic.balance import Balancer, BalanceSettings
-from kinemimic.metrics import fidelity
+from kinemimic.bench.metrics import fidelity
 from kinemimic.motion import CORRECTED
 from kinemimic.pipeline import Pipeline, PipelineSettings
 from kinemimic.retarget.geometry import dot, normalize

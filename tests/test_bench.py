@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 from kinemimic.bench import LIMB_GROUPS, StructuralFloor, numpy_floor_args, numpy_floor_frame
+from kinemimic.bench.metrics import fidelity
 from kinemimic.cli import main
-from kinemimic.metrics import fidelity
 from kinemimic.retarget import Retargeter
 from kinemimic.robot import RobotModel
 
@@ -73,7 +73,7 @@ def test_bench_text_output_and_bad_options(shared: Path, capsys) -> None:
 def test_numpy_floor_frame_is_the_segment_directions(shared: Path) -> None:
     """The lean frame computes what the metric computes: segment directions in the hip frame (then one
     arctan2 per joint over their components)."""
-    from kinemimic.metrics import human_segments
+    from kinemimic.bench.metrics import human_segments
     from kinemimic.sources import load
 
     p = np.asarray(load(shared / "data" / "msrc12" / "P1_2_3_p08.csv").only_tracked().positions)[::100]
@@ -110,7 +110,7 @@ def test_structural_floor_is_never_above_the_poses_it_starts_from(shared: Path) 
         a, b = c.segments
         assert np.all(got[a] + got[b] <= ref[a] + ref[b] + 1e-4), c.segments
         # the floor's kinematics agrees with the metric's at kinemimic's pose
-        from kinemimic.metrics import human_segments
+        from kinemimic.bench.metrics import human_segments
 
         h = human_segments(p)
         pair = floor.pair_errors(c, q[:, c.joints], floor.targets(c, h, floor.trunk_rotations(h["trunk"])))

@@ -125,7 +125,7 @@ def test_simulate_json_and_video(tmp_path: Path, capsys) -> None:
 
 @pytest.mark.slow
 def test_calibrate_levels_the_simulated_robot_and_accepts_entered_offsets(tmp_path: Path, capsys) -> None:
-    from kinemimic.servo.calibration import Calibration
+    from kinemimic.calibration.offsets import Calibration
 
     out = tmp_path / "cal.toml"
     assert main(["calibrate", "-o", str(out), "--seed", "3", "--json"]) == 0

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from kinemimic.metrics import fidelity
+from kinemimic.bench.metrics import fidelity
 from kinemimic.pipeline import Pipeline, PipelineSettings
 from kinemimic.robot import RobotModel
 from kinemimic.shared import RECORDINGS, recordings

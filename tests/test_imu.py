@@ -7,13 +7,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from kinemimic.balance.imu import GroundTilt, ImuSettings, inside_convex, rotation_rp
 from kinemimic.errors import ConfigError
-from kinemimic.imu import GroundTilt, ImuSettings, inside_convex, rotation_rp
 from kinemimic.motion import JointCommand
-from kinemimic.pipeline import Pipeline
+from kinemimic.pipeline import ImuFeedback, Pipeline
 from kinemimic.robot import RobotModel
 from kinemimic.sim.closed_loop import simulate_closed_loop
-from kinemimic.sinks import ImuFeedback
 from kinemimic.skeleton import SkeletonSequence
 from kinemimic.sources import load
 from kinemimic.sources.choreography import Body, skeleton_from_angles

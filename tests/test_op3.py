@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from kinemimic.bench import load_robot
-from kinemimic.metrics import fidelity
+from kinemimic.bench.metrics import fidelity
 from kinemimic.pipeline import Pipeline
 from kinemimic.retarget import Retargeter, mirror_positions
 from kinemimic.robot import RobotModel

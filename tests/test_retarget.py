@@ -130,7 +130,7 @@ def test_gaze_points_the_eyes_at_the_operator_head() -> None:
 
 
 def test_choreography_is_faithful_in_both_modes() -> None:
-    from kinemimic.metrics import fidelity
+    from kinemimic.bench.metrics import fidelity
 
     seq = choreography()
     for mode in ("show", "mirror"):

@@ -498,7 +498,7 @@ def test_the_safe_pose_includes_the_pipelines_calibration() -> None:
 
 
 def test_a_dead_source_thread_ends_the_run_safely() -> None:
-    from kinemimic.sources.live import ThreadedSource
+    from kinemimic.sources.base import ThreadedSource
 
     class Dying(ThreadedSource):
         name = "dying"

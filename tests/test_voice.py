@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 
 from kinemimic.errors import ConfigError, InputFormatError, LinkError, MissingExtraError
-from kinemimic.voice_corpus import NON_COMMANDS
+from kinemimic.voice.corpus import NON_COMMANDS
 
 pytest.importorskip("pocketsphinx", reason="pocketsphinx (kinemimic[voice]) is not installed")
 

@@ -45,9 +45,9 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 
 
 def run(args: argparse.Namespace) -> int:
-    from kinemimic.baseline import require_mink
     from kinemimic.bench import BenchSettings, format_table
     from kinemimic.bench import run as bench_run
+    from kinemimic.bench.baseline import require_mink
     from kinemimic.errors import ConfigError
 
     require_mink()

@@ -24,10 +24,10 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 
 
 def run(args: argparse.Namespace) -> int:
-    from kinemimic.metrics import fidelity
+    from kinemimic.bench.metrics import fidelity
     from kinemimic.pipeline import Pipeline, PipelineSettings
-    from kinemimic.report import plot_balance, plot_trajectories, skeleton_beside_robot
     from kinemimic.sim import simulate_motion
+    from kinemimic.sim.report import plot_balance, plot_trajectories, skeleton_beside_robot
     from kinemimic.sources.choreography import choreography, demo_people
 
     t_start = time.perf_counter()

@@ -148,7 +148,7 @@ class MotionPlayer:
         return np.clip(q, self._lo, self._hi)
 
     def _run_loop(self) -> None:
-        from kinemimic.runtime.clock import run_on_deadlines
+        from kinemimic.timing import run_on_deadlines
 
         def tick(now: float) -> None:
             self._tick(now)

@@ -7,8 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
+from kinemimic.bench.metrics import fidelity
 from kinemimic.commands._common import add_pipeline, add_robot, emit_json, load_robot, pipeline_settings
-from kinemimic.metrics import fidelity
 from kinemimic.pipeline import Pipeline
 
 

@@ -123,7 +123,8 @@ def build_sinks(specs: Sequence[str], robot: Any, calibration: Any, clock: Any, 
 
 def with_imu_feedback(pipeline: Any, sinks: Sequence[Any]) -> Any:
     """The pipeline fed the IMU of the first ``sim?imu=1`` sink, or the pipeline itself."""
-    from kinemimic.sinks import ImuFeedback, SimSink
+    from kinemimic.pipeline import ImuFeedback
+    from kinemimic.sinks import SimSink
 
     for sink in sinks:
         if isinstance(sink, SimSink) and sink.imu:

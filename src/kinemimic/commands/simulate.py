@@ -33,7 +33,7 @@ def run(args: argparse.Namespace) -> int:
     writer = None
     callback = None
     if args.video:
-        from kinemimic.report import VideoWriter
+        from kinemimic.sim.report import VideoWriter
 
         writer = VideoWriter(args.video, robot)
         callback = writer.frame

@@ -20,21 +20,13 @@ The operator is whoever raises a hand for 0.5 s (``OperatorSettings(policy="firs
 recording that never does).
 """
 
-from kinemimic.runtime.clock import Clock, FakeClock, MonotonicClock
 from kinemimic.runtime.commands import COMMANDS, KEY_BINDINGS, ControlState, KeyboardCommands, apply_command
-from kinemimic.runtime.loop import (
-    ListSink,
-    NullSink,
-    RunResult,
-    Runtime,
-    RuntimeSettings,
-    Sink,
-    ThreadedSink,
-    Writer,
-)
+from kinemimic.runtime.loop import RunResult, Runtime, RuntimeSettings
 from kinemimic.runtime.operator import OperatorSelector, OperatorSettings, hand_raised
-from kinemimic.runtime.stats import LoopStats, WriteLog, summary_ms
+from kinemimic.runtime.stats import LoopStats
 from kinemimic.runtime.watchdog import Blend, Ramp, Watchdog, WatchdogState
+from kinemimic.sinks.base import ListSink, NullSink, Sink, ThreadedSink, Writer
+from kinemimic.timing import Clock, FakeClock, MonotonicClock, WriteLog, summary_ms
 
 __all__ = [
     "COMMANDS",

@@ -15,7 +15,8 @@ missed and skipped, with the loop waiting for the next deadline (no catching up)
    robot's safe standing pose (no skeleton for 2 s; ``off``; Ctrl-C; the end of a run), or a smooth blend back
    into imitation (after any of these, an operator change or a mode change);
 4. hands the command to every sink. Sinks never block the loop: the one that writes to hardware does so in its
-   own thread (:class:`ThreadedSink`) and records when the bytes were written, for the latency statistics.
+   own thread (:class:`~kinemimic.sinks.ThreadedSink`) and records when the bytes were written, for the latency
+   statistics.
 
 Every run ends with the robot in its safe standing pose: the last commands the sinks get ramp there. Poses are
 ``q`` (n,) rad in the robot profile's order; times s on the runtime's clock.
@@ -33,185 +34,30 @@ import threading
 from collections import Counter, deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from kinemimic.errors import ConfigError, KinemimicError
 from kinemimic.motion import JointCommand
-from kinemimic.runtime.clock import Clock, MonotonicClock, run_on_deadlines
 from kinemimic.runtime.commands import ControlState, apply_command, put_command
 from kinemimic.runtime.operator import OperatorSelector, OperatorSettings
-from kinemimic.runtime.stats import LoopStats, WriteLog, summary_ms
+from kinemimic.runtime.stats import LoopStats
 from kinemimic.runtime.watchdog import Blend, Ramp, Watchdog, WatchdogState, limit_step
+from kinemimic.sinks.base import Sink
 from kinemimic.skeleton import Skeleton
+from kinemimic.timing import Clock, MonotonicClock, WriteLog, run_on_deadlines, summary_ms
 
 if TYPE_CHECKING:
-    from kinemimic.sources.live import LiveSource
+    from kinemimic.sources.base import LiveSource
 
-__all__ = [
-    "ListSink",
-    "NullSink",
-    "RunResult",
-    "Runtime",
-    "RuntimeSettings",
-    "Sink",
-    "ThreadedSink",
-    "Writer",
-]
+__all__ = ["RunResult", "Runtime", "RuntimeSettings"]
 
 log = logging.getLogger(__name__)
 
 FloatArray = NDArray[np.float64]
 SKELETON_MODES = ("hold", "interpolate")
-
-
-# ------------------------------------------------------------------------------------------------------------
-# Sinks.
-
-
-@runtime_checkable
-class Sink(Protocol):
-    """Where commands go. ``send`` must not block (a sink that does I/O hands the command to its own thread);
-    ``t_arrival`` is the arrival time (s, runtime clock) of the skeleton that produced ``cmd``, None for a
-    command no fresh skeleton drove. A sink may expose ``write_log`` (:class:`WriteLog`) to report when bytes
-    were written."""
-
-    def send(self, cmd: JointCommand, t_arrival: float | None) -> None: ...
-
-    def close(self) -> None: ...
-
-
-class Writer(Protocol):
-    """A blocking writer (a serial link, a file) for :class:`ThreadedSink`: ``write`` returns once the bytes
-    are out."""
-
-    def write(self, cmd: JointCommand) -> None: ...
-
-    def close(self) -> None: ...
-
-
-class NullSink:
-    """Discards every command, recording the time it was "written" (now)."""
-
-    def __init__(self, clock: Clock | None = None) -> None:
-        self.clock = clock if clock is not None else MonotonicClock()
-        self.write_log = WriteLog()
-
-    def send(self, cmd: JointCommand, t_arrival: float | None) -> None:
-        self.write_log.record(self.clock.now(), t_arrival)
-
-    def close(self) -> None:
-        pass
-
-
-class ListSink:
-    """Keeps every command (for tests): ``commands``, ``arrivals`` (t_arrival or None) and ``written``
-    times."""
-
-    def __init__(self, clock: Clock | None = None) -> None:
-        self.clock = clock if clock is not None else MonotonicClock()
-        self.write_log = WriteLog()
-        self.commands: list[JointCommand] = []
-        self.arrivals: list[float | None] = []
-        self.written: list[float] = []
-        self.closed = False
-        self._lock = threading.Lock()
-
-    def send(self, cmd: JointCommand, t_arrival: float | None) -> None:
-        t = self.clock.now()
-        with self._lock:
-            self.commands.append(cmd)
-            self.arrivals.append(t_arrival)
-            self.written.append(t)
-        self.write_log.record(t, t_arrival)
-
-    def write(self, cmd: JointCommand) -> None:
-        """As a :class:`Writer` (behind a :class:`ThreadedSink`): keep ``cmd``."""
-        with self._lock:
-            self.commands.append(cmd)
-            self.written.append(self.clock.now())
-
-    def close(self) -> None:
-        self.closed = True
-
-    @property
-    def q(self) -> FloatArray:
-        """All commanded poses, (T, n) rad."""
-        with self._lock:
-            return np.array([c.q for c in self.commands])
-
-    @property
-    def t(self) -> FloatArray:
-        """Their times, (T,) s."""
-        with self._lock:
-            return np.array([c.t for c in self.commands])
-
-
-_CLOSE = object()
-
-
-class ThreadedSink:
-    """Runs a blocking :class:`Writer` in its own thread behind a bounded latest-wins queue.
-
-    ``send`` never blocks: when the writer falls behind, the oldest queued commands are dropped (``dropped``),
-    since only the newest pose matters to a position servo. :meth:`close` waits for the queue to drain (so the
-    final commands of a run, the ramp into the safe pose, are written), then closes the writer. The write time
-    of each command is recorded in ``write_log``; a writer error (:class:`KinemimicError`) is counted in
-    ``errors`` and the thread goes on (a link may come back).
-    """
-
-    def __init__(self, writer: Writer, clock: Clock | None = None, maxsize: int = 2, name: str = "sink") -> None:
-        self.writer = writer
-        self.clock = clock if clock is not None else MonotonicClock()
-        self.write_log = WriteLog()
-        self.dropped = 0
-        self.errors = 0
-        self.last_error: BaseException | None = None
-        self._q: queue.Queue[Any] = queue.Queue(maxsize=maxsize)
-        self._closed = False
-        self._thread = threading.Thread(target=self._main, name=f"kinemimic-{name}", daemon=True)
-        self._thread.start()
-
-    def send(self, cmd: JointCommand, t_arrival: float | None) -> None:
-        if self._closed:
-            return
-        item = (cmd, t_arrival)
-        while True:
-            try:
-                self._q.put_nowait(item)
-                return
-            except queue.Full:
-                try:
-                    self._q.get_nowait()
-                    self.dropped += 1
-                except queue.Empty:
-                    pass
-
-    def _main(self) -> None:
-        while True:
-            item = self._q.get()
-            if item is _CLOSE:
-                return
-            cmd, t_arrival = item
-            try:
-                self.writer.write(cmd)
-            except KinemimicError as exc:
-                self.errors += 1
-                self.last_error = exc
-                continue
-            self.write_log.record(self.clock.now(), t_arrival)
-
-    def close(self, timeout_s: float = 2.0) -> None:
-        if self._closed:
-            return
-        self._closed = True
-        self._q.put(_CLOSE)
-        self._thread.join(timeout_s)
-        if self._thread.is_alive():
-            log.warning("sink writer did not finish within %.1f s", timeout_s)
-        self.writer.close()
 
 
 # ------------------------------------------------------------------------------------------------------------
@@ -286,7 +132,7 @@ class Runtime:
     ``pipeline``: anything with ``step(skeleton) -> JointCommand``, ``hold(t) -> JointCommand``, ``reset()``,
     a settable ``mode`` and a ``robot`` with ``standing_q`` (n,) rad and ``max_velocity_rad_s`` (n,) rad/s
     (:class:`kinemimic.pipeline.Pipeline`). ``source``: a :class:`~kinemimic.sources.live.LiveSource` (started
-    by :meth:`run`). ``sinks``: :class:`Sink` objects. ``clock``: a :class:`~kinemimic.runtime.clock.Clock`
+    by :meth:`run`). ``sinks``: :class:`Sink` objects. ``clock``: a :class:`~kinemimic.timing.Clock`
     (default :class:`MonotonicClock`); the source and sinks must stamp times on the same time base.
     ``commands``: the command queue to read (a new one by default, :attr:`commands`).
 

@@ -7,30 +7,14 @@ JSON.
 
 from __future__ import annotations
 
-import threading
 from collections import deque
-from collections.abc import Iterable
 from typing import Any
 
-import numpy as np
+from kinemimic.timing import summary_ms
 
-__all__ = ["LoopStats", "WriteLog", "summary_ms"]
+__all__ = ["LoopStats"]
 
 DEFAULT_WINDOW = 200_000
-
-
-def summary_ms(values_s: Iterable[float]) -> dict[str, Any]:
-    """``{"n", "p50", "p99", "max"}`` of ``values_s`` (s), the three statistics in ms; None when empty."""
-    a = np.fromiter(values_s, dtype=np.float64)
-    if a.size == 0:
-        return {"n": 0, "p50": None, "p99": None, "max": None}
-    p50, p99 = np.percentile(a, [50.0, 99.0]) * 1e3
-    return {
-        "n": int(a.size),
-        "p50": round(float(p50), 4),
-        "p99": round(float(p99), 4),
-        "max": round(float(a.max() * 1e3), 4),
-    }
 
 
 class LoopStats:
@@ -70,28 +54,3 @@ class LoopStats:
             "jitter_ms": summary_ms(self.jitter),
             "compute_ms": summary_ms(self.compute),
         }
-
-
-class WriteLog:
-    """What a sink wrote and when: ``(t_written, t_arrival)`` pairs, thread-safe (the sink's thread records).
-
-    ``t_written`` is the clock time at which the bytes left (the write call returned); ``t_arrival`` the
-    arrival time of the skeleton that produced the command, None for commands no fresh skeleton drove (holds,
-    ramps). Both on the runtime's clock.
-    """
-
-    def __init__(self, window: int = DEFAULT_WINDOW) -> None:
-        self._lock = threading.Lock()
-        self._latency: deque[float] = deque(maxlen=window)
-        self.writes = 0
-
-    def record(self, t_written: float, t_arrival: float | None) -> None:
-        with self._lock:
-            self.writes += 1
-            if t_arrival is not None:
-                self._latency.append(t_written - t_arrival)
-
-    def latencies(self) -> list[float]:
-        """The latencies (s) recorded so far, oldest first."""
-        with self._lock:
-            return list(self._latency)

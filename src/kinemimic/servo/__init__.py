@@ -3,7 +3,7 @@
 Formats and conventions: docs/protocol.md.
 """
 
-from kinemimic.servo.calibration import Calibration
+from kinemimic.calibration.offsets import Calibration
 from kinemimic.servo.link import FakeLink, Link, LinkStats, SerialLink
 from kinemimic.servo.protocols import (
     PROTOCOL_NAMES,

@@ -1,5 +1,5 @@
 """Closed-loop imitation in physics: the pipeline runs at 50 Hz on the latest skeleton frame, as it does live,
-and the robot's simulated IMU feeds the balance stage (paper §5.4) through :class:`kinemimic.imu.GroundTilt`:
+and the robot's simulated IMU feeds the balance stage (paper §5.4) through :class:`kinemimic.balance.imu.GroundTilt`:
 the ground's inclination under the support foot, from the IMU's up and gyroscope and the commanded pose.
 """
 
@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from kinemimic.imu import GroundTilt, ImuSettings
+from kinemimic.balance.imu import GroundTilt, ImuSettings
 from kinemimic.pipeline import Pipeline
 from kinemimic.sim.physics import CONTROL_DT, SimReport, Simulation
 from kinemimic.skeleton import Skeleton, SkeletonSequence

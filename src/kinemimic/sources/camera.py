@@ -45,7 +45,8 @@ from numpy.typing import NDArray
 from kinemimic.atomic import atomic_path
 from kinemimic.errors import ConfigError, InputFormatError, KinemimicError, MissingExtraError
 from kinemimic.skeleton import INFERRED, N_JOINTS, NOT_TRACKED, TRACKED, Joint, Skeleton
-from kinemimic.sources.live import DEFAULT_QUEUE_FRAMES, Clock, ThreadedSource
+from kinemimic.sources.base import DEFAULT_QUEUE_FRAMES, ThreadedSource
+from kinemimic.timing import Clock
 
 __all__ = [
     "DEFAULT_FOV_DEG",

@@ -28,7 +28,8 @@ import numpy as np
 
 from kinemimic.errors import ConfigError, KinemimicError
 from kinemimic.skeleton import N_JOINTS, NOT_TRACKED, TRACKED, Joint, Skeleton
-from kinemimic.sources.live import DEFAULT_QUEUE_FRAMES, Clock, ThreadedSource
+from kinemimic.sources.base import DEFAULT_QUEUE_FRAMES, ThreadedSource
+from kinemimic.timing import Clock
 
 __all__ = [
     "MAX_BODIES",

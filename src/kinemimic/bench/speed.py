@@ -5,11 +5,11 @@ What one :func:`run` measures, for each robot, on the same frames (the tracked f
 - ``pipeline``: the full per-frame cost of :meth:`kinemimic.pipeline.Pipeline.step` (retarget, filters,
   balance) streaming one skeleton at a time, p50 and p99 in ms;
 - ``batch``: :meth:`Pipeline.run` over whole recordings, frames per second;
-- ``baseline``: the GMR-style differential IK of :mod:`kinemimic.baseline` (mink + daqp), ms per frame and its
+- ``baseline``: the GMR-style differential IK of :mod:`kinemimic.bench.baseline` (mink + daqp), ms per frame and its
   fidelity with the same metric;
 - ``floor_ms``: :func:`numpy_floor_frame`, the unavoidable work of one frame in numpy (body frame, 8 segment
   directions, one ``arctan2`` per joint);
-- ``fidelity_deg``: :func:`kinemimic.metrics.fidelity` of kinemimic's retargeting (clamped to the limits; the
+- ``fidelity_deg``: :func:`kinemimic.bench.metrics.fidelity` of kinemimic's retargeting (clamped to the limits; the
   full pipeline's output, with its smoothing and balance, as ``kinemimic_pipeline``) and of the baseline, and
   the structural floor (:class:`StructuralFloor`): the best any pose of the robot's limbs within its limits
   can do, found per frame by optimization on an even subsample of the frames.
@@ -33,8 +33,8 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
+from kinemimic.bench.metrics import GROUPS, fidelity, human_segments
 from kinemimic.errors import ConfigError, RobotProfileError
-from kinemimic.metrics import GROUPS, fidelity, human_segments
 from kinemimic.robot.model import RobotModel
 from kinemimic.shared import shared_dir
 from kinemimic.skeleton import Joint, SkeletonSequence
@@ -429,7 +429,7 @@ def bench_robot(
     log: Callable[[str], None] | None = None,
 ) -> dict[str, Any]:
     """Every measurement of one robot on ``seqs`` (see the module docstring)."""
-    from kinemimic.baseline import BaselineSettings, MinkBaseline
+    from kinemimic.bench.baseline import BaselineSettings, MinkBaseline
     from kinemimic.pipeline import Pipeline, PipelineSettings
     from kinemimic.retarget.solver import Retargeter
 

@@ -138,7 +138,7 @@ Beyond the paper's sketch:
   lift).
 
 No iterations: every step is a few vector products. The per-frame mathematics is compiled
-(:mod:`kinemimic.balance_kernel`); this module holds the settings, the state and the driver.
+(:mod:`kinemimic.balance.kernel`); this module holds the settings, the state and the driver.
 """
 
 from __future__ import annotations
@@ -148,7 +148,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from kinemimic import balance_kernel
+from kinemimic.balance import kernel as balance_kernel
 from kinemimic.retarget.geometry import dot
 from kinemimic.retarget.solver import Retargeter
 from kinemimic.robot.model import RobotModel
@@ -267,7 +267,7 @@ def _angle(a: FloatArray, b: FloatArray) -> FloatArray:
 
 @dataclass
 class BalanceState:
-    """Carried between frames (see :mod:`kinemimic.balance_kernel` for the layout): the support phase, the
+    """Carried between frames (see :mod:`kinemimic.balance.kernel` for the layout): the support phase, the
     handover weights, the support-detection baseline and debounce, the support legs' drops."""
 
     vec: NDArray[np.float64] = field(

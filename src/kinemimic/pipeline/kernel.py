@@ -12,8 +12,8 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from kinemimic.balance_kernel import balance_frame, store
-from kinemimic.balance_kernel import scratch as balance_scratch
+from kinemimic.balance.kernel import balance_frame, store
+from kinemimic.balance.kernel import scratch as balance_scratch
 from kinemimic.filters import average_frame, gate_frame, velocity_frame
 from kinemimic.retarget.kernel import retarget_parts, select_branches
 from kinemimic.robot.fk_kernel import fk_pose, fk_scratch

@@ -12,11 +12,11 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from kinemimic import pipeline_kernel
 from kinemimic.balance import Balancer, BalanceResult, BalanceSettings, BalanceState
 from kinemimic.errors import ConfigError, InputFormatError
 from kinemimic.filters import FilterSettings, MovingAverage, OutlierGate, VelocityLimit, window_samples
 from kinemimic.motion import MODES, JointCommand, Motion
+from kinemimic.pipeline import kernel as pipeline_kernel
 from kinemimic.retarget.solver import _T_POSE, Retargeter, RetargetSettings
 from kinemimic.robot.model import RobotModel
 from kinemimic.skeleton import Skeleton, SkeletonSequence

@@ -9,7 +9,7 @@ stops falling, warm-started from the previous frame's solution.
 
 The robot is the same model (a copy of its MJCF with the profile's limits written in) with a fixed torso: the
 free joint removed and the root (pelvis) at the origin, so its frame is the robot frame of
-:mod:`kinemimic.metrics`. Needs the ``bench`` extra (``pip install kinemimic[bench]``: mink, daqp).
+:mod:`kinemimic.bench.metrics`. Needs the ``bench`` extra (``pip install kinemimic[bench]``: mink, daqp).
 """
 
 from __future__ import annotations
