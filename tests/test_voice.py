@@ -182,7 +182,7 @@ def test_read_wav_missing_file(tmp_path: Path) -> None:
 
 def test_resample_linear_fallback_keeps_length(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setitem(sys.modules, "scipy.signal", None)
-    monkeypatch.setattr(voice.shutil, "which", lambda name: None)
+    monkeypatch.setattr(shutil, "which", lambda name: None)
     y = voice.resample(np.ones(22050), 22050, 16000)
     assert len(y) == 16000 and np.allclose(y, 1.0)
 
