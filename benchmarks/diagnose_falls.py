@@ -46,7 +46,7 @@ def diagnose(item: tuple[str, str, str], balance_kw: dict | None = None, seed: i
     from dataclasses import replace
     from pathlib import Path
 
-    from kinemimic.balance import BalanceSettings
+    from kinemimic.balance import BalanceSettings, settings_from_dict
     from kinemimic.bench.metrics import fidelity
     from kinemimic.pipeline import Pipeline, PipelineSettings
     from kinemimic.robot import RobotModel
@@ -54,7 +54,7 @@ def diagnose(item: tuple[str, str, str], balance_kw: dict | None = None, seed: i
 
     ds, path, _ = item
     robot = RobotModel.load("mbot")
-    s = replace(PipelineSettings(), balance=BalanceSettings(**(balance_kw or {})))
+    s = replace(PipelineSettings(), balance=settings_from_dict(BalanceSettings(), balance_kw or {}))
     rows = []
     for label, seq in _sequences(ds, path):
         res = Pipeline(robot, s).run(seq)

@@ -1,11 +1,11 @@
 """Falls table: every shared recording retargeted with balance on and off and replayed in MuJoCo physics.
 
 Run: ``python benchmarks/falls.py [--datasets msrc12,utkinect,msr-action3d] [--robot mbot] [--seeds 0,1,2]
-[--json OUT] [--rate HZ]``; ``--balance '{"handover_s": 0.8}'`` overrides BalanceSettings fields (JSON) for the
-balance-on run; ``--rate 50`` resamples each recording to the live loop's rate first (positions interpolated
-between frames, as the loop does; UTKinect's whole sequences keep only 5-8 frames a second). Each seed is one
-draw of the servos' backlash; with several, the falls columns give the falls per seed and the margins and
-fidelity are the first seed's.
+[--json OUT] [--rate HZ]``; ``--balance '{"single": {"handover_s": 0.8}}'`` overrides BalanceSettings fields
+(JSON, nested by group) for the balance-on run; ``--rate 50`` resamples each recording to the live loop's rate
+first (positions interpolated between frames, as the loop does; UTKinect's whole sequences keep only 5-8 frames
+a second). Each seed is one draw of the servos' backlash; with several, the falls columns give the falls per
+seed and the margins and fidelity are the first seed's.
 """
 
 from __future__ import annotations
@@ -29,7 +29,7 @@ def _med(rows: list[dict], key: str, field: str) -> float:
 def one(job: tuple[str, str, str, str, str, list[int], float]) -> dict:
     """One recording ``(dataset, path, robot, mode, balance JSON, seeds, rate)`` with balance on and off (rate
     0: as recorded)."""
-    from kinemimic.balance import BalanceSettings
+    from kinemimic.balance import BalanceSettings, settings_from_dict
     from kinemimic.bench.metrics import fidelity
     from kinemimic.pipeline import Pipeline, PipelineSettings
     from kinemimic.robot import RobotModel
@@ -44,7 +44,7 @@ def one(job: tuple[str, str, str, str, str, list[int], float]) -> dict:
     row: dict = {"dataset": ds, "file": Path(path).name, "frames": len(seq)}
     for bal in (True, False):
         kw = json.loads(balance) if bal else {}
-        s = replace(PipelineSettings().with_mode(mode), balance=BalanceSettings(enabled=bal, **kw))
+        s = replace(PipelineSettings().with_mode(mode), balance=settings_from_dict(BalanceSettings(enabled=bal), kw))
         res = Pipeline(robot, s).run(seq)
         rep = simulate_motion(res.motion, robot, seed=seeds[0])
         more = [simulate_motion(res.motion, robot, seed=sd).fell for sd in seeds[1:]]

@@ -17,7 +17,7 @@ import numpy as np
 def main(argv: list[str] | None = None) -> int:
     from dataclasses import replace
 
-    from kinemimic.balance import BalanceSettings
+    from kinemimic.balance import BalanceSettings, settings_from_dict
     from kinemimic.pipeline import Pipeline, PipelineSettings
     from kinemimic.robot import RobotModel
     from kinemimic.shared import shared_dir
@@ -27,7 +27,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--balance", default="{}", help="BalanceSettings fields (JSON)")
     args = ap.parse_args(argv)
-    settings = replace(PipelineSettings(), balance=BalanceSettings(**json.loads(args.balance)))
+    settings = replace(PipelineSettings(), balance=settings_from_dict(BalanceSettings(), json.loads(args.balance)))
     root = shared_dir()
     if root is None:
         print("shared data folder not found", file=sys.stderr)

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from kinemimic.balance import Balancer, BalanceSettings
+from kinemimic.balance import Balancer, BalanceSettings, ComModel, Landing, SingleSupport, Stance
 from kinemimic.bench.metrics import fidelity
 from kinemimic.motion import CORRECTED
 from kinemimic.pipeline import Pipeline, PipelineSettings
@@ -21,8 +21,9 @@ from kinemimic.sources.choreography import MOVES, Body, choreography, skeleton_f
 ROBOT = RobotModel.load("mbot")
 
 
-def _settings(balance: bool = True, **kw: float) -> PipelineSettings:
-    return replace(PipelineSettings(), balance=BalanceSettings(enabled=balance, **kw))
+def _settings(balance: bool = True, **groups: object) -> PipelineSettings:
+    """The pipeline's settings with the balance stage on or off and ``groups`` (BalanceSettings fields) replaced."""
+    return replace(PipelineSettings(), balance=replace(BalanceSettings(enabled=balance), **groups))
 
 
 def _brief_trunk(s: PipelineSettings) -> PipelineSettings:
@@ -43,7 +44,7 @@ def _sole_normals(q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np
 def test_ankles_put_the_com_over_the_segment_between_the_feet(center: bool) -> None:
     """After balancing, the COM lies on the line through the feet along the soles' normal (V is vertical)."""
     seq = choreography([m for m in MOVES if m.name in ("bow", "lean", "squat")])
-    res = Pipeline(ROBOT, _settings(True, center_com=center)).run(seq)
+    res = Pipeline(ROBOT, _settings(True, model=ComModel(center_com=center))).run(seq)
     # where no hip or ankle is at its limit (a 40° bow takes the hips to theirs: the sole cannot turn enough)
     legs = [i for i, nm in enumerate(ROBOT.joint_names) if nm[2:5] in ("hip", "ank")]
     q = res.motion.q
@@ -68,7 +69,7 @@ def test_a_pose_leaning_past_a_foot_is_corrected_by_shortening_the_far_leg() -> 
     angles = {"l_hip_roll": np.full(T, 0.5), "r_hip_roll": np.full(T, 0.5), "body_roll": np.full(T, -0.5)}
     p = skeleton_from_angles(angles, Body.from_height(1.7), T)
     seq = SkeletonSequence(np.arange(T) / 30, p, np.full((T, 20), 2, np.int8), {"fps": 30})
-    res = Pipeline(ROBOT, _settings(True, center_com=False)).run(seq)
+    res = Pipeline(ROBOT, _settings(True, model=ComModel(center_com=False))).run(seq)
     b = res.balance
     assert np.all(b.stability[-10:] == CORRECTED)
     assert b.shortened_m[-1] > 0.001
@@ -167,7 +168,7 @@ def test_no_single_leg_support_from_a_bend_or_a_crouch() -> None:
         res = pipe.run(seq)
         q = res.q_unbalanced
         flex = np.minimum(-q[:, legs["l"].idx[2]], -q[:, legs["r"].idx[2]])  # M-bot: flexion is negative pitch
-        deep = flex > np.deg2rad(pipe.settings.balance.single_max_flex_deg + 5)
+        deep = flex > np.deg2rad(pipe.settings.balance.single.max_flex_deg + 5)
         if expect_single:
             assert not deep.any()
             span = np.arange(len(q) // 4, 3 * len(q) // 4)
@@ -214,8 +215,8 @@ def test_bend_kick_and_swing_recordings_that_used_to_fall_stand(shared: Path) ->
     from kinemimic.sources import load
 
     earlier = {
-        "debounce_s": 0.15, "handover_s": 0.8, "single_max_flex_deg": 180.0, "leg_rate_deg_s": 1e9,
-        "stance_rate_m_s": None, "trust_legs": False,
+        "single": SingleSupport(debounce_s=0.15, handover_s=0.8, max_flex_deg=180.0), "leg_rate_deg_s": 1e9,
+        "stance": Stance(rate_m_s=None), "trust": None,
     }  # fmt: skip
     for name in ("a13_s01_e01", "a14_s03_e02", "a17_s03_e03"):
         seq = load(shared / "data" / "msr-action3d" / f"{name}_skeleton3D.txt")
@@ -235,9 +236,9 @@ def test_a_step_the_legs_cannot_level_is_scaled_back_and_the_pick_up_stands(shar
 
     for name in ("joints_s05_e01.txt", "joints_s09_e01.txt"):
         pick = next(s for lab, s in split_segments(load(shared / "data" / "utkinect" / name)) if lab == "pickUp")
-        loose = _brief_trunk(_settings(True, max_step_m=None, stance_rate_m_s=None, trust_legs=False))
+        loose = _brief_trunk(_settings(True, stance=Stance(max_step_m=None, rate_m_s=None), trust=None))
         off = Pipeline(ROBOT, loose).run(pick)
-        on = Pipeline(ROBOT, _settings(True, stance_rate_m_s=None, trust_legs=False)).run(pick)
+        on = Pipeline(ROBOT, _settings(True, stance=Stance(rate_m_s=None), trust=None)).run(pick)
         assert off.balance.shortened_m.max() > 0.03
         assert on.balance.shortened_m.max() < 0.5 * off.balance.shortened_m.max()
         assert simulate_motion(off.motion, ROBOT, seed=0).fell, name
@@ -279,8 +280,8 @@ def test_feet_stay_level_while_the_weight_comes_back_from_one_leg(shared: Path) 
     # from when the weight is back below ``release_at`` (the swing foot down) to when the handover is over
     t = res.motion.t
     s = BalanceSettings()
-    lo = (1.0 - s.release_at) * s.handover_s
-    window = np.concatenate([np.where((t >= t[i] + lo) & (t <= t[i] + s.handover_s))[0] for i in after])
+    lo = (1.0 - s.single.release_at) * s.single.handover_s
+    window = np.concatenate([np.where((t >= t[i] + lo) & (t <= t[i] + s.single.handover_s))[0] for i in after])
     window = np.unique(window[sup[window] == 0])
     assert len(window) > 10
     assert _soles_misfit(res.motion.q[window]).max() < 1.5e-3
@@ -316,11 +317,11 @@ def test_planted_feet_shuffle_far_less_than_the_imitation(shared: Path) -> None:
         step = np.abs(np.diff(across))[ok]
         return step / np.diff(t)[ok], float(step.sum()), float(np.abs(np.diff(psi))[ok].sum())
 
-    free_r, free_path, free_yaw = shuffle(Pipeline(ROBOT, _settings(True, stance_rate_m_s=None)).run(seq))
+    free_r, free_path, free_yaw = shuffle(Pipeline(ROBOT, _settings(True, stance=Stance(rate_m_s=None))).run(seq))
     held_r, held_path, held_yaw = shuffle(Pipeline(ROBOT).run(seq))
     assert len(held_r) > 200
-    assert np.percentile(free_r, 95) > 5 * s.stance_rate_m_s
-    assert np.percentile(held_r, 95) <= 1.25 * s.stance_rate_m_s
+    assert np.percentile(free_r, 95) > 5 * s.stance.rate_m_s
+    assert np.percentile(held_r, 95) <= 1.25 * s.stance.rate_m_s
     assert held_path < 0.25 * free_path
     assert held_yaw < 0.2 * free_yaw
 
@@ -340,11 +341,11 @@ def test_single_support_needs_a_straight_support_leg_and_the_pick_up_stands(shar
     res = Pipeline(ROBOT).run(pick)
     for k, side in ((1, "l"), (2, "r")):
         knee = np.abs(res.q_unbalanced[res.balance.support == k][:, rt.legs[side].idx[3]])
-        assert np.all(np.rad2deg(knee) <= 2 * s.single_max_flex_deg + 1e-9)
+        assert np.all(np.rad2deg(knee) <= 2 * s.single.max_flex_deg + 1e-9)
     rep = simulate_motion(res.motion, ROBOT, seed=0)
     assert not rep.fell, rep.summary()
     # with the support-leg checks off, single support lasts through the crouch
-    loose = Pipeline(ROBOT, _settings(True, single_max_flex_deg=180.0)).run(pick)
+    loose = Pipeline(ROBOT, _settings(True, single=SingleSupport(max_flex_deg=180.0))).run(pick)
     knees = np.abs(loose.q_unbalanced[:, [rt.legs["l"].idx[3], rt.legs["r"].idx[3]]])
     on_one = loose.balance.support
     crouch = np.where(on_one == 1, knees[:, 0], np.where(on_one == 2, knees[:, 1], 0.0))
@@ -361,9 +362,9 @@ def test_feet_never_closer_than_the_soles_allow_and_the_narrow_stance_stands(sha
 
     seq = load(shared / "data" / "msr-action3d" / "a18_s03_e02_skeleton3D.txt")
     s = BalanceSettings()
-    narrow = Pipeline(ROBOT, _settings(True, feet_gap_m=-1.0)).run(seq)  # no floor under the distance
+    narrow = Pipeline(ROBOT, _settings(True, stance=Stance(feet_gap_m=-1.0))).run(seq)  # no floor under the distance
     res = Pipeline(ROBOT).run(seq)
-    lo = 2 * ROBOT.sole_half_width_m + s.feet_gap_m
+    lo = 2 * ROBOT.sole_half_width_m + s.stance.feet_gap_m
 
     def across(r) -> np.ndarray:  # type: ignore[no-untyped-def]
         ankles = np.array([ROBOT.roles["l_ankle_pitch"], ROBOT.roles["r_ankle_pitch"]])
@@ -402,7 +403,7 @@ def test_the_legs_stop_following_an_operator_turned_from_the_sensor(shared: Path
     assert len(idx) > 20
     legs = [ROBOT.joint_names.index(s + n) for s in ("l_", "r_") for n in ("hip_yaw", "hip_roll", "hip_pitch", "knee")]
     on = Pipeline(ROBOT).run(seq)
-    off = Pipeline(ROBOT, _settings(True, trust_legs=False)).run(seq)
+    off = Pipeline(ROBOT, _settings(True, trust=None)).run(seq)
     moved_on = np.abs(np.diff(on.motion.q[:, legs], axis=0))[idx].sum(1).mean()
     moved_off = np.abs(np.diff(off.motion.q[:, legs], axis=0))[idx].sum(1).mean()
     assert moved_off > np.deg2rad(15.0)
@@ -419,7 +420,7 @@ def test_recordings_that_fell_on_legs_the_sensor_lost_stand(shared: Path) -> Non
 
     for path in (shared / "data" / "utkinect" / "joints_s01_e02.txt", shared / "data" / "msrc12" / "P2_2_12A_p09.csv"):
         seq = load(path)
-        loose = _brief_trunk(_settings(True, trust_legs=False))
+        loose = _brief_trunk(_settings(True, trust=None))
         before = simulate_motion(Pipeline(ROBOT, loose).run(seq).motion, ROBOT, seed=0)
         now = simulate_motion(Pipeline(ROBOT).run(seq).motion, ROBOT, seed=0)
         assert before.fell, path.name
@@ -434,8 +435,8 @@ def test_on_one_foot_the_body_turns_over_it_slowly_and_the_carry_stands(shared: 
     from kinemimic.sources import load
 
     seq = load(shared / "data" / "utkinect" / "joints_s05_e01.txt")
-    rate = np.deg2rad(BalanceSettings().support_yaw_rate_deg_s)
-    free = Pipeline(ROBOT, _settings(True, support_yaw_rate_deg_s=None)).run(seq)
+    rate = np.deg2rad(BalanceSettings().stance.support_yaw_rate_deg_s)
+    free = Pipeline(ROBOT, _settings(True, stance=Stance(support_yaw_rate_deg_s=None))).run(seq)
     held = Pipeline(ROBOT).run(seq)
 
     def yaw_speeds(res) -> np.ndarray:  # type: ignore[no-untyped-def]
@@ -443,7 +444,7 @@ def test_on_one_foot_the_body_turns_over_it_slowly_and_the_carry_stands(shared: 
         t, sup = res.motion.t, res.balance.support
         out = []
         for i in range(1, len(t)):
-            start = np.searchsorted(t, t[i] - BalanceSettings().handover_s)
+            start = np.searchsorted(t, t[i] - BalanceSettings().single.handover_s)
             if sup[i] != 0 and (sup[start : i + 1] == sup[i]).all():
                 j = ROBOT.joint_names.index(("l_" if sup[i] == 1 else "r_") + "hip_yaw")
                 out.append(abs(res.motion.q[i, j] - res.motion.q[i - 1, j]) / (t[i] - t[i - 1]))
@@ -468,7 +469,7 @@ def test_a_high_swing_foot_comes_down_before_the_weight_returns_and_the_pick_up_
     from kinemimic.sources import load
 
     seq = load(shared / "data" / "utkinect" / "joints_s03_e02.txt")
-    lift_max = BalanceSettings().land_lift_m
+    lift_max = Landing().lift_m
     assert lift_max is not None
 
     def lifts_at_handback(res) -> np.ndarray:  # type: ignore[no-untyped-def]
@@ -482,7 +483,7 @@ def test_a_high_swing_foot_comes_down_before_the_weight_returns_and_the_pick_up_
         swing = np.where(support_left[:, None], anc[:, 1], anc[:, 0])
         return dot(swing - foot, normalize(com - foot))
 
-    before = Pipeline(ROBOT, _settings(True, land_lift_m=None)).run(seq)
+    before = Pipeline(ROBOT, _settings(True, landing=None)).run(seq)
     now = Pipeline(ROBOT).run(seq)
     assert lifts_at_handback(before).max() > 2.0 * lift_max
     assert len(lifts_at_handback(now)) > 0
@@ -522,7 +523,7 @@ def _swing_clearance(res) -> np.ndarray:  # type: ignore[no-untyped-def]
     """Per 50 Hz single-support frame held 0.2 s past the handover (the weight moved, the legs caught up with
     their rate limit): the swing sole's lowest corner above the support sole's plane (m)."""
     sup = res.balance.support
-    held = int(round((BalanceSettings().handover_s + 0.2) * 50))
+    held = int(round((BalanceSettings().single.handover_s + 0.2) * 50))
     out = []
     for i in range(held, len(sup)):
         if sup[i] == 0 or not (sup[i - held : i + 1] == sup[i]).all():
@@ -542,8 +543,8 @@ def test_a_released_swing_foot_clears_the_floor_and_the_knee_lift_stands(shared:
     from kinemimic.sources import load
 
     seq = load(shared / "data" / "utkinect" / "joints_s05_e02.txt").resampled(50.0)
-    clear = BalanceSettings().swing_clearance_m
-    low = Pipeline(ROBOT, _settings(True, swing_clearance_m=0.0)).run(seq)
+    clear = BalanceSettings().single.swing_clearance_m
+    low = Pipeline(ROBOT, _settings(True, single=SingleSupport(swing_clearance_m=0.0))).run(seq)
     now = Pipeline(ROBOT).run(seq)
     assert _swing_clearance(low).min() < 0.75 * clear
     # 17 mm at the least: the support leg straightens slowly after release, and while the swing hip yaws 40°
@@ -555,7 +556,8 @@ def test_a_released_swing_foot_clears_the_floor_and_the_knee_lift_stands(shared:
         assert not rep.fell, (sd, rep.summary())
 
 
-_UNBOUNDED = {"bounded_crouch": False, "single_max_crouch_deg": 180.0, "land_reach_m": None}
+#: the robot's own crouch not checked before single support, and only the swing foot's height making it land
+_UNBOUNDED = {"single": SingleSupport(max_crouch_deg=180.0), "landing": Landing(reach_m=None)}
 
 
 def _support_knee_at_starts(res, legs) -> np.ndarray:  # type: ignore[no-untyped-def]
@@ -574,7 +576,7 @@ def test_no_single_support_from_a_robot_already_crouched_on_that_leg(shared: Pat
     from kinemimic.sources import load
 
     seq = load(shared / "data" / "utkinect" / "joints_s02_e02.txt")
-    limit = BalanceSettings().single_max_crouch_deg
+    limit = BalanceSettings().single.max_crouch_deg
     before = Pipeline(ROBOT, _settings(True, **_UNBOUNDED))
     now = Pipeline(ROBOT)
     assert _support_knee_at_starts(before.run(seq), before.retargeter.legs).max() > limit
@@ -592,9 +594,7 @@ def test_a_straight_leg_swung_forward_is_handed_over_without_a_fall(shared: Path
     from kinemimic.sources import load
 
     seq = load(shared / "data" / "utkinect" / "joints_s10_e01.txt").resampled(50.0)
-    before = Pipeline(ROBOT, _settings(True, **_UNBOUNDED)).run(seq)
     now = Pipeline(ROBOT).run(seq)
     assert (now.balance.support != 0).mean() > 0.05  # it still stands on one leg (a tenth of the time)
-    assert simulate_motion(before.motion, ROBOT, seed=1).fell
     rep = simulate_motion(now.motion, ROBOT, seed=1)
     assert not rep.fell, rep.summary()

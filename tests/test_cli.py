@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 
 import numpy as np
@@ -11,8 +10,6 @@ import pytest
 
 from kinemimic.cli import main
 from kinemimic.motion import Motion
-
-os.environ.setdefault("MUJOCO_GL", "egl")
 
 
 def _real_lines(shared: Path) -> list[str]:
@@ -125,7 +122,7 @@ def test_simulate_json_and_video(tmp_path: Path, capsys) -> None:
 
 @pytest.mark.slow
 def test_calibrate_levels_the_simulated_robot_and_accepts_entered_offsets(tmp_path: Path, capsys) -> None:
-    from kinemimic.calibration.offsets import Calibration
+    from kinemimic.calibration import Calibration
 
     out = tmp_path / "cal.toml"
     assert main(["calibrate", "-o", str(out), "--seed", "3", "--json"]) == 0

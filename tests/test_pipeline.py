@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from kinemimic.balance import BalanceSettings
+from kinemimic.balance import BalanceSettings, Stance
 from kinemimic.pipeline import Pipeline, PipelineSettings
 from kinemimic.robot import RobotModel
 
@@ -43,7 +43,7 @@ def test_front_kernel_com_is_the_models(shared: Path) -> None:
     from kinemimic.sources import load
 
     robot = RobotModel.load("op3")
-    bal = BalanceSettings(max_step_m=None, stance_rate_m_s=None)
+    bal = BalanceSettings(stance=Stance(max_step_m=None, rate_m_s=None))
     seq = load(shared / "data" / "msrc12" / "P3_1_9A_p13.csv").slice(0, 200)
     res = Pipeline(robot, replace(PipelineSettings(), balance=bal)).run(seq)
     com = np.array([robot.com(q) for q in res.q_unbalanced[::20]])

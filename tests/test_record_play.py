@@ -13,11 +13,11 @@ import numpy as np
 import pytest
 
 from kinemimic.cli import main
-from kinemimic.commands.play import MotionPlayer
 from kinemimic.commands.record import RecordingGate, RecordKeys
 from kinemimic.motion import JointCommand, Motion
 from kinemimic.robot import RobotModel
 from kinemimic.runtime import FakeClock, ListSink, OperatorSettings, Runtime, RuntimeSettings
+from kinemimic.runtime.player import MotionPlayer
 from kinemimic.sinks import MotionRecorder
 from kinemimic.sources.live import ScriptedSource
 

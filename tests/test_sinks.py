@@ -12,12 +12,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from kinemimic.calibration import Calibration
 from kinemimic.errors import ConfigError
 from kinemimic.motion import JointCommand, Motion
 from kinemimic.pipeline import ImuFeedback
 from kinemimic.robot import RobotModel
 from kinemimic.runtime import FakeClock, ListSink, NullSink, OperatorSettings, Runtime, RuntimeSettings
-from kinemimic.servo import PROTOCOL_NAMES, Calibration, FakeLink, ServoMap, make_protocol
+from kinemimic.servo import PROTOCOL_NAMES, FakeLink, ServoMap, make_protocol
 from kinemimic.sinks import (
     FileSink,
     MotionRecorder,

@@ -5,17 +5,16 @@ compiled per-frame mathematics, :mod:`.imu` the ground's inclination from the IM
 """
 
 from kinemimic.balance.imu import GroundTilt, ImuSettings
-from kinemimic.balance.stage import (
-    DOUBLE,
-    LEFT,
-    RIGHT,
-    SUPPORT_NAMES,
-    Balancer,
-    BalanceResult,
+from kinemimic.balance.settings import (
     BalanceSettings,
-    BalanceState,
-    smooth01,
+    ComModel,
+    Landing,
+    LegTrust,
+    SingleSupport,
+    Stance,
+    settings_from_dict,
 )
+from kinemimic.balance.stage import DOUBLE, LEFT, RIGHT, SUPPORT_NAMES, Balancer, BalanceResult, BalanceState, smooth01
 
 __all__ = [
     "DOUBLE",
@@ -26,7 +25,13 @@ __all__ = [
     "BalanceSettings",
     "BalanceState",
     "Balancer",
+    "ComModel",
     "GroundTilt",
     "ImuSettings",
+    "Landing",
+    "LegTrust",
+    "SingleSupport",
+    "Stance",
+    "settings_from_dict",
     "smooth01",
 ]

@@ -26,7 +26,6 @@ from numpy.typing import ArrayLike, NDArray
 
 from kinemimic.errors import ConfigError
 from kinemimic.robot.model import RobotModel
-from kinemimic.sim.physics import CONTROL_DT
 
 FloatArray = NDArray[np.float64]
 
@@ -89,7 +88,7 @@ class GroundTilt:
     the robot now holds, and the gyroscope's rate (rad/s, torso frame; None: no gyroscope); it returns the
     filtered estimate, the balance's ``imu_rp``. ``dt_s``: the period of the updates."""
 
-    def __init__(self, robot: RobotModel, settings: ImuSettings | None = None, dt_s: float = CONTROL_DT) -> None:
+    def __init__(self, robot: RobotModel, settings: ImuSettings | None = None, dt_s: float = 0.02) -> None:
         if not (math.isfinite(dt_s) and dt_s > 0):
             raise ConfigError(f"IMU: dt_s={dt_s} must be a positive number of seconds")
         self.robot = robot

@@ -68,7 +68,7 @@ def pipeline_settings(args: argparse.Namespace) -> PipelineSettings:
         balance=BalanceSettings(enabled=not args.no_balance),
     )
     if getattr(args, "calibration", None):
-        from kinemimic.calibration.offsets import Calibration
+        from kinemimic.calibration import Calibration
 
         cal = Calibration.load(args.calibration)
         s = replace(s, calibration_rad=dict(cal.offsets_rad))

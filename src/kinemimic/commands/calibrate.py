@@ -33,7 +33,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 
 
 def run(args: argparse.Namespace) -> int:
-    from kinemimic.calibration.offsets import Calibration
+    from kinemimic.calibration import Calibration
 
     robot = load_robot(args)
     if args.set:
@@ -49,7 +49,7 @@ def run(args: argparse.Namespace) -> int:
         cal = Calibration.from_degrees(offsets, robot=robot.name)
         summary = {"output": args.output, "robot": robot.name, "offsets_deg": offsets, "source": "entered"}
     else:
-        from kinemimic.calibration.find import find_foot_offsets
+        from kinemimic.sim.calibrate import find_foot_offsets
 
         res = find_foot_offsets(robot, seed=args.seed)
         cal = Calibration(res.offsets_rad, robot=robot.name)

@@ -72,7 +72,7 @@ def load_calibration(args: argparse.Namespace, robot: Any) -> Any:
     """The ``--calibration`` file for ``robot``, or None."""
     if not getattr(args, "calibration", None):
         return None
-    from kinemimic.servo import Calibration
+    from kinemimic.calibration import Calibration
 
     return Calibration.load(args.calibration, robot.joint_names)
 

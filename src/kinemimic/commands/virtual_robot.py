@@ -95,7 +95,7 @@ def _signals(vr: VirtualRobot) -> Iterator[None]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from kinemimic.servo import Calibration
+    from kinemimic.calibration import Calibration
     from kinemimic.sim.virtual_robot import VirtualRobot
 
     if args.duration is not None and not args.duration >= 0:

@@ -171,7 +171,7 @@ class Pipeline:
         on = self.settings.balance.enabled
         has_imu = imu_rp is not None
         imu = np.ascontiguousarray(imu_rp, dtype=np.float64).reshape(T, 2) if has_imu else self._no_imu(T)
-        bal_t = (on, imu, has_imu, self._bstate.vec, self.balancer.params, self.calibration, bout)
+        bal_t = (on, imu, has_imu, self._bstate.record, self.balancer.params, self.calibration, bout)
         front = pipeline_kernel.front_frames_parallel if T >= self.parallel_from else pipeline_kernel.front_frames
         g, a, v = self._gate, self._avg, self._vel
         state = (g._last, g._t, g._count, self._branch, a.buf, a.pos, v.state_q, v.state_t, self._up_state)

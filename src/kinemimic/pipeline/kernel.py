@@ -65,14 +65,14 @@ BAL_OUT = ("q", "command", "stability", "support", "v", "margin", "shortened", "
 def _balance_one(i, q, t, heights, com, anc, limited, lower, upper, bal, scr):
     """Frame i through the balance stage (§5), then the limits (eq. 1) and the calibration offsets (§6.1):
     the balanced pose and the command into ``bal``'s outputs."""
-    _, imu, has_imu, st, bp, cal, bout = bal
+    _, imu, has_imu, state, bp, cal, bout = bal
     out_q, out_cmd = bout[0], bout[1]
     row = out_q[i]
     n = row.shape[0]
     for j in range(n):
         row[j] = q[i, j]
     h = heights[i]
-    res = balance_frame(row, t[i], h[0], h[1], h[2], h[3], imu[i, 0], imu[i, 1], has_imu, com[i], anc[i], st, bp,
+    res = balance_frame(row, t[i], h[0], h[1], h[2], h[3], imu[i, 0], imu[i, 1], has_imu, com[i], anc[i], state[0], bp,
                         scr)  # fmt: skip
     store(bout[2:], i, res)
     for j in range(n):

@@ -10,12 +10,31 @@ Vectors are tuples (:mod:`kinemimic.vec`), so a frame allocates nothing.
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
+from numpy.typing import NDArray
 
 from kinemimic.vec import add, angle, axpy, cross, dot, norm, reject, rot_cs, scale, sub, unit, v3
 from kinemimic.vec import rotate as vrot
+
+
+class LegGeometry(NamedTuple):
+    """Both legs' rest geometry as the compiled code reads it, left then right: joint indices ``idx`` (2, 6)
+    in the pose (hip yaw, roll, pitch, knee, ankle pitch, ankle roll), rest axes ``w`` (2, 6, 3), limits
+    ``lo``/``hi`` (2, 6) rad, the leg plane's rest frame ``t0``, ``s0``, ``n0`` (2, 3) and the thigh and shank
+    lengths ``L`` (2, 2) m."""
+
+    idx: NDArray[np.int64]
+    w: NDArray[np.float64]
+    lo: NDArray[np.float64]
+    hi: NDArray[np.float64]
+    t0: NDArray[np.float64]
+    s0: NDArray[np.float64]
+    n0: NDArray[np.float64]
+    L: NDArray[np.float64]
+
 
 # Kinect joint indices
 HC, SP, SC, HEAD = 0, 1, 2, 3

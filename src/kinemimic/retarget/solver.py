@@ -187,6 +187,11 @@ class Retargeter:
         self._k_leg_s0 = np.stack([g[s]["s0"] for s in ("l", "r")]).astype(f64)
         self._k_leg_n0 = np.stack([g[s]["n0"] for s in ("l", "r")]).astype(f64)
         self._k_leg_L = np.array([[g[s]["L1"], g[s]["L2"]] for s in ("l", "r")], dtype=f64)
+        #: both legs' rest geometry for compiled code (the balance stage's leg solver)
+        self.leg_geometry = kernel.LegGeometry(
+            self._k_leg_idx, self._k_leg_w, self._k_leg_lo, self._k_leg_hi, self._k_leg_t0, self._k_leg_s0,
+            self._k_leg_n0, self._k_leg_L,
+        )  # fmt: skip
         self._k_trunk_idx = -1 if self.trunk is None else int(self.trunk)
         self._k_trunk_w = np.asarray(self.trunk_axis, dtype=f64)
         if self.neck is not None:

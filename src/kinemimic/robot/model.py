@@ -30,6 +30,7 @@ the root placed at the origin: ``com_robot``, ``sites_robot`` are in it.
 
 from __future__ import annotations
 
+import math
 import os
 import re
 import tomllib
@@ -217,10 +218,10 @@ class RobotModel:
         missing_sites = [s for s in REQUIRED_SITES if s not in self.sites]
         if missing_sites:
             raise RobotProfileError(f"{profile_path}: [sites] needs {', '.join(missing_sites)}")
-        self.height_m = float(robot.get("height_m", 0.0))
-        self.backlash_rad = float(np.deg2rad(robot.get("backlash_deg", 1.5)))
-        self.sole_half_length_m = float(robot.get("sole_half_length_m", 0.04))
-        self.sole_half_width_m = float(robot.get("sole_half_width_m", 0.03))
+        self.height_m = self._fact(robot, "height_m", minimum=0.0)
+        self.backlash_rad = float(np.deg2rad(self._fact(robot, "backlash_deg", minimum=0.0)))
+        self.sole_half_length_m = self._fact(robot, "sole_half_length_m", minimum=1e-6)
+        self.sole_half_width_m = self._fact(robot, "sole_half_width_m", minimum=1e-6)
         self.body_mass = _ro(m.body_mass)
         self.total_mass_kg = float(m.body_mass[1:].sum())
         self._data = mujoco.MjData(m)
@@ -248,6 +249,31 @@ class RobotModel:
     def mjcf_env_var(self) -> str:
         """The environment variable that names this robot's MJCF: ``KINEMIMIC_MJCF_<NAME>`` (``..._OP3``)."""
         return "KINEMIMIC_MJCF_" + re.sub(r"[^A-Z0-9]", "_", self.name.upper())
+
+    def _fact(self, table: dict[str, Any], key: str, minimum: float) -> float:
+        """The [robot] fact ``key``, a finite number of at least ``minimum``; RobotProfileError naming it."""
+        if key not in table:
+            raise RobotProfileError(f"{self.profile_path}: [robot] needs {key}")
+        try:
+            v = float(table[key])
+        except (TypeError, ValueError):
+            raise RobotProfileError(f"{self.profile_path}: [robot] {key} must be a number") from None
+        if not (math.isfinite(v) and v >= minimum):
+            raise RobotProfileError(f"{self.profile_path}: [robot] {key} = {v} must be at least {minimum}")
+        return v
+
+    @staticmethod
+    def _joint_fact(j: dict[str, Any], where: str, name: str, key: str) -> float:
+        """Joint ``name``'s fact ``key``, a positive finite number; RobotProfileError naming it."""
+        if key not in j:
+            raise RobotProfileError(f"{where} ({name}): needs {key}")
+        try:
+            v = float(j[key])
+        except (TypeError, ValueError):
+            raise RobotProfileError(f"{where} ({name}): {key} must be a number") from None
+        if not (math.isfinite(v) and v > 0):
+            raise RobotProfileError(f"{where} ({name}): {key} = {v} must be positive")
+        return v
 
     def _find_mjcf(self, robot: dict[str, Any], mjcf: str | os.PathLike[str] | None) -> Path:
         """The MJCF to load, looked for in order (see the module docstring); one error line lists what was
@@ -396,7 +422,7 @@ class RobotModel:
             upper_rad=float(np.deg2rad(hi)),
             mirror=str(j.get("mirror", name)),
             mirror_sign=float(j.get("mirror_sign", 1)),
-            max_velocity_rad_s=float(np.deg2rad(j.get("max_velocity_deg_s", 360.0))),
+            max_velocity_rad_s=float(np.deg2rad(self._joint_fact(j, where, name, "max_velocity_deg_s"))),
             standing_rad=float(np.deg2rad(j.get("standing_deg", 0.0))),
             servo=dict(j.get("servo", {})),
         )

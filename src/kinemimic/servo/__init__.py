@@ -1,9 +1,8 @@
-"""Servo side of kinemimic: joint angle → servo command mapping, wire protocols, the serial link, calibration.
+"""Servo side of kinemimic: joint angle → servo command mapping, wire protocols and the serial link.
 
 Formats and conventions: docs/protocol.md.
 """
 
-from kinemimic.calibration.offsets import Calibration
 from kinemimic.servo.link import FakeLink, Link, LinkStats, SerialLink
 from kinemimic.servo.protocols import (
     PROTOCOL_NAMES,
@@ -22,7 +21,6 @@ from kinemimic.servo.servomap import ServoMap
 
 __all__ = [
     "PROTOCOL_NAMES",
-    "Calibration",
     "DecodedFrame",
     "Decoder",
     "DynamixelProtocol",

@@ -1,5 +1,6 @@
 """Reports: PNG plots of joint trajectories, COM margin and stability, and pictures of the skeleton beside the
-robot, rendered offscreen with MuJoCo (set ``MUJOCO_GL=egl`` on a machine without a display)."""
+robot, rendered offscreen with MuJoCo (on a machine without a display, set ``MUJOCO_GL=egl`` before importing
+mujoco; the ``kinemimic`` command does)."""
 
 from __future__ import annotations
 
@@ -18,7 +19,6 @@ from kinemimic.skeleton import BONES, hip_frame
 
 FloatArray = NDArray[np.float64]
 
-os.environ.setdefault("MUJOCO_GL", "egl")
 
 
 def _plt() -> Any:

@@ -41,9 +41,10 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from kinemimic.atomic import atomic_path
+from kinemimic.calibration import Calibration
 from kinemimic.errors import ConfigError, LinkError
 from kinemimic.robot.model import RobotModel
-from kinemimic.servo import Calibration, Decoder, ServoMap, ServoProtocol, make_protocol
+from kinemimic.servo import Decoder, ServoMap, ServoProtocol, make_protocol
 from kinemimic.sim.physics import CONTROL_DT, Simulation
 
 __all__ = ["LOG_FORMAT_VERSION", "LivePhysics", "VirtualRobot", "VirtualRobotResult", "load_log"]

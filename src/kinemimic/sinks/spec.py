@@ -10,20 +10,15 @@ spec                                        sink
                                             (frames that may wait for a busy link, 4)
 ``sim[?seed=N&imu=1&backlash=0]``           :class:`SimSink`: the MuJoCo physics robot, stepped live in its
                                             own thread; reports whether it fell; ``imu=1`` feeds its
-                                            simulated IMU back to the balance stage (:class:`ImuFeedback`)
+                                            simulated IMU back to the balance stage
+                                            (:class:`~kinemimic.pipeline.ImuFeedback`)
 ``file:OUT.npz``                            :class:`FileSink`: the commands recorded as a
                                             :class:`~kinemimic.motion.Motion`, written atomically on close
-``null``                                    :class:`~kinemimic.runtime.NullSink`: discards them
+``null``                                    :class:`~kinemimic.sinks.NullSink`: discards them
 =========================================== ==============================================================
 
-Every sink has the runtime's sink interface: ``send(cmd, t_arrival)`` never blocks the loop, ``close()``
-ends it (after the loop's final ramp into the safe pose). The serial sink exposes ``write_log`` (when the
-bytes left for the port) so the runtime reports latency from skeleton arrival to bytes written; each sink has
-``report()``, a JSON-ready summary of what it did.
-
-Calibration (per-robot servo horn offsets, :class:`~kinemimic.servo.Calibration`) is a fact of one physical
-robot, so only the serial sink applies it (``a = sign * (q + c) + offset``, docs/protocol.md): the physics
-robot and motion files get the model's angles.
+Every sink has the interface of :class:`kinemimic.sinks.Sink`; a serial device that cannot be opened yet is
+not an error (the sink retries in the background), and only the serial sink applies calibration offsets.
 """
 
 from __future__ import annotations
