@@ -1,7 +1,8 @@
 """Falls per action segment of UTKinect-Action3D: each labelled action retargeted and replayed on its own
 (a whole sequence ends at its first fall, so later actions would go untested).
 
-Run: ``python benchmarks/falls_segments.py [--balance JSON]`` (BalanceSettings fields, e.g. ``'{"handover_s": 0.8}'``).
+Run: ``python benchmarks/falls_segments.py [--balance JSON]`` (BalanceSettings fields, nested by group, e.g.
+``'{"single": {"handover_s": 0.8}}'``).
 """
 
 from __future__ import annotations

@@ -1,7 +1,8 @@
 """Falls and fidelity for several balance settings: each a JSON object of BalanceSettings fields, nested by group
 (``'{"single": {"handover_s": 0.8}, "trust": null}'``).
 
-Run: ``python benchmarks/sweep_balance.py '{}' '{"handover_s": 0.4}' [--datasets ...] [--files ...] [--seeds 0,1,2]
+Run: ``python benchmarks/sweep_balance.py '{}' '{"single": {"handover_s": 0.4}}' [--datasets ...] [--files ...]
+[--seeds 0,1,2]
 [--jobs 2]``. With several seeds (each a draw of the servos' backlash) a fall counts once per seed it happens in.
 """
 

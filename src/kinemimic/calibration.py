@@ -2,7 +2,7 @@
 
 Each physical robot's servo horns sit a few degrees off; a calibration offset ``c`` per joint makes the
 robot's initial pose match the model: the servo is commanded ``sign * (q + c) + offset``
-(see :mod:`.servomap`).
+(see :mod:`kinemimic.servo.servomap`).
 
 File format (TOML, UTF-8)::
 

@@ -16,8 +16,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
+from kinemimic._jit import njit
 from kinemimic.balance.records import Scratch
 from kinemimic.retarget.kernel import ankles_t, leg_solve_t
 from kinemimic.robot.fk_kernel import fk_pose, fk_scratch

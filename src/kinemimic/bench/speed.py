@@ -54,7 +54,7 @@ LIMB_SEGMENTS: tuple[str, ...] = (
 )
 LIMB_GROUPS: tuple[str, ...] = ("upper_arm", "forearm", "thigh", "shank")
 
-#: The goals of the issue, checked (not asserted) by :func:`goals`.
+#: The targets kinemimic is held to against the baseline, checked (not asserted) by :func:`goals`.
 GOAL_SPEEDUP = 10.0
 GOAL_FLOOR_RATIO = 3.0
 GOAL_BATCH_SPEEDUP = 300.0
@@ -539,7 +539,7 @@ def bench_robot(
 
 
 def goals(r: dict[str, Any]) -> dict[str, dict[str, Any]]:
-    """The issue's goals for one robot's result: each with its value, target and whether it is met."""
+    """The targets for one robot's result: each with its value, target and whether it is met."""
     fd = r["fidelity_deg"]
     kin_sub = fd["on_floor_frames"]["kinemimic"]["mean"]
     out = {

@@ -18,23 +18,21 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 from numpy.typing import NDArray
+
+from kinemimic._jit import njit
 
 FloatArray = NDArray[np.float64]
 
 
 @dataclass(frozen=True)
 class FilterSettings:
-    """``window`` samples averaged (paper: 6; 1 disables) of a ``reference_hz`` stream — the same time span
-    (0.2 s) at any other rate: a 15 Hz recording averages 3 samples, the 50 Hz loop 10; ``leg_window`` the
-    same for the legs, longer by default (0.6 s): the legs carry the balance; on the shared recordings in physics
-    0.2 s legs fell about twice as often as 0.4 s, and 0.6 s fell a quarter less again, for 0.6° of leg error;
-    ``trunk_window`` the same for the trunk's joints (1 s): the trunk carries the arms and the head, the
-    most mass above the hips, and a trunk swung side to side in a quarter second rocks the robot off its feet;
-    ``max_joint_speed_m_s``: faster skeleton joint
-    motion is an outlier; ``persist`` frames after which a jump is accepted; ``velocity_limit``: apply the
-    profile's joint velocity limits."""
+    """``window`` samples averaged (paper: 6; 1 disables) of a ``reference_hz`` stream, which is the same time
+    span (0.2 s) at any other rate: a 15 Hz recording averages 3 samples, the 50 Hz loop 10. ``leg_window``
+    and ``trunk_window`` are the same for the legs (0.6 s) and the trunk's joints (1 s), which carry the
+    balance (``docs/balance.md``). ``max_joint_speed_m_s``: faster skeleton joint motion is an outlier, up to
+    ``outlier_margin_m`` of sensor noise; ``persist`` frames after which a jump is accepted;
+    ``velocity_limit``: apply the profile's joint velocity limits."""
 
     window: int = 6
     leg_window: int = 18
@@ -56,9 +54,10 @@ class OutlierGate:
         self.reset()
 
     def reset(self) -> None:
-        self._last = np.zeros((20, 3))
-        self._t = np.array([np.nan])
-        self._count = np.zeros(20, np.int64)
+        #: the last accepted positions (20, 3) m, their time (1,) s and each joint's count of rejected frames
+        self.last_p = np.zeros((20, 3))
+        self.last_t = np.array([np.nan])
+        self.jumps = np.zeros(20, np.int64)
         self.rejected = 0
 
     def step(self, p: FloatArray, t: float) -> tuple[FloatArray, NDArray[np.bool_]]:
@@ -71,8 +70,8 @@ class OutlierGate:
         P = np.ascontiguousarray(P, dtype=np.float64)
         out = np.empty_like(P)
         mask = np.zeros(P.shape[:2], np.bool_)
-        self.rejected += _gate_frames(P, np.ascontiguousarray(t, dtype=np.float64), self._last, self._t,
-                                      self._count, self.max_speed, self.margin, self.persist, out, mask)  # fmt: skip
+        self.rejected += _gate_frames(P, np.ascontiguousarray(t, dtype=np.float64), self.last_p, self.last_t,
+                                      self.jumps, self.max_speed, self.margin, self.persist, out, mask)  # fmt: skip
         return out, mask
 
 

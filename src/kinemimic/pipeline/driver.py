@@ -116,11 +116,11 @@ class Pipeline:
                 trunk[i] = True
         return trunk
 
-    def _front_cfg(self) -> tuple[Any, ...]:
-        """The front kernel's settings (``pipeline_kernel.CFG`` order), made once per reset."""
+    def _front_cfg(self) -> pipeline_kernel.FrontConfig:
+        """The front kernel's settings, made once per reset."""
         if self._cfg is None:
             f, r, a = self.settings.filters, self.robot, self._avg
-            self._cfg = (
+            self._cfg = pipeline_kernel.FrontConfig(
                 float(f.max_joint_speed_m_s), float(f.outlier_margin_m), int(f.persist), self.retargeter.params,
                 a.window > 1, a.windows, r.lower_rad, r.upper_rad, bool(f.velocity_limit), self._vel.v_max,
                 float(self.up_tau_s), r.fk_params, self._want,
@@ -135,8 +135,8 @@ class Pipeline:
             window_samples(f, rate_hz or self.stream_rate_hz, self._leg_mask(), self._trunk_mask())
         )
         self._avg.ensure(self.robot.n)
-        self._cfg: tuple[Any, ...] | None = None
-        self._one: tuple[tuple[Any, ...], tuple[Any, ...]] | None = None
+        self._cfg: pipeline_kernel.FrontConfig | None = None
+        self._one: tuple[pipeline_kernel.FrontOut, pipeline_kernel.BalanceOut] | None = None
         self._zeros_imu = np.zeros((1, 2))
         self._vel = VelocityLimit(self.robot.max_velocity_rad_s)
         self._branch = np.full(2, -1, np.int64)
@@ -147,16 +147,20 @@ class Pipeline:
 
     # ------------------------------------------------------------------------------------------------ core
 
-    def _buffers(self, T: int, reuse: bool = False) -> tuple[tuple[Any, ...], tuple[Any, ...]]:
-        """The kernel's outputs for T frames (:data:`pipeline_kernel.OUT` and ``BAL_OUT``); with ``reuse`` (a
+    def _buffers(self, T: int, reuse: bool = False) -> tuple[pipeline_kernel.FrontOut, pipeline_kernel.BalanceOut]:
+        """The kernel's outputs for T frames (``FrontOut`` and ``BalanceOut``); with ``reuse`` (a
         live step, which copies what it keeps) one frame's are made once and reused."""
         if reuse and self._one is not None:
             return self._one
         n, k = self.robot.n, len(self._want)
-        out = (np.empty((T, 20, 3)), np.empty((T, 20), np.bool_), np.empty((T, n)), np.empty((T, n)),
-               np.empty((T, n), np.bool_), np.empty((T, 4)), np.empty((T, 3)), np.empty((T, k, 3)))  # fmt: skip
-        bout = (np.empty((T, n)), np.empty((T, n)), np.empty(T, np.int8), np.empty(T, np.int8), np.empty((T, 3)),
-                *(np.empty(T) for _ in range(5)))  # fmt: skip
+        out = pipeline_kernel.FrontOut(
+            np.empty((T, 20, 3)), np.empty((T, 20), np.bool_), np.empty((T, n)), np.empty((T, n)),
+            np.empty((T, n), np.bool_), np.empty((T, 4)), np.empty((T, 3)), np.empty((T, k, 3)),
+        )  # fmt: skip
+        bout = pipeline_kernel.BalanceOut(
+            np.empty((T, n)), np.empty((T, n)), np.empty(T, np.int8), np.empty(T, np.int8), np.empty((T, 3)),
+            *(np.empty(T) for _ in range(5)),
+        )  # fmt: skip
         if reuse:
             self._one = (out, bout)
         return out, bout
@@ -171,10 +175,12 @@ class Pipeline:
         on = self.settings.balance.enabled
         has_imu = imu_rp is not None
         imu = np.ascontiguousarray(imu_rp, dtype=np.float64).reshape(T, 2) if has_imu else self._no_imu(T)
-        bal_t = (on, imu, has_imu, self._bstate.record, self.balancer.params, self.calibration, bout)
+        bal_t = pipeline_kernel.BalanceIO(on, imu, has_imu, self._bstate.record, self.balancer.params, self.calibration,
+                                          bout)  # fmt: skip
         front = pipeline_kernel.front_frames_parallel if T >= self.parallel_from else pipeline_kernel.front_frames
         g, a, v = self._gate, self._avg, self._vel
-        state = (g._last, g._t, g._count, self._branch, a.buf, a.pos, v.state_q, v.state_t, self._up_state)
+        state = pipeline_kernel.FrontState(g.last_p, g.last_t, g.jumps, self._branch, a.buf, a.pos, v.state_q,
+                                           v.state_t, self._up_state)  # fmt: skip
         g.rejected += front(P, t, self._mode == "mirror", self._front_cfg(), state, out, bal_t)
         if on:
             bq, cmd, stab, sup, vv, margin, short, alpha, beta, gamma = bout

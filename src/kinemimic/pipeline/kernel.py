@@ -8,14 +8,15 @@ run the same code.
 from __future__ import annotations
 
 import math
+from typing import Any, NamedTuple
 
 import numpy as np
-from numba import njit, prange
 
+from kinemimic._jit import njit, prange
 from kinemimic.balance.kernel import balance_frame, store
 from kinemimic.balance.kernel import scratch as balance_scratch
 from kinemimic.filters import average_frame, gate_frame, velocity_frame
-from kinemimic.retarget.kernel import retarget_parts, select_branches
+from kinemimic.retarget.kernel import plain_params, retarget_parts, select_branches
 from kinemimic.robot.fk_kernel import fk_pose, fk_scratch
 from kinemimic.skeleton import MIRROR_INDEX, Joint
 
@@ -51,30 +52,104 @@ def up_frame(p, t, tau, st):
     return st[0] / m, st[1] / m, st[2] / m
 
 
-#: the order of :func:`front_frames`' settings, state and output tuples
-CFG = ("max_speed", "margin", "persist", "rp", "avg_on", "windows", "lower", "upper", "vel_on", "v_max", "up_tau",
-       "fk", "want")  # fmt: skip
-STATE = ("gate_last", "gate_t", "gate_count", "branch", "avg_buf", "avg_pos", "vel_q", "vel_t", "up")
-OUT = ("pg", "mask", "raw", "q", "limited", "heights", "com", "anc")
-#: the balance stage's tuple: whether it runs, its inputs, state and settings, then its outputs (:data:`BAL_OUT`)
-BAL = ("on", "imu", "has_imu", "state", "params", "calibration", "out")
-BAL_OUT = ("q", "command", "stability", "support", "v", "margin", "shortened", "alpha", "beta", "gamma")
+class FrontConfig(NamedTuple):
+    """The settings of the stages before balance: the outlier gate's speed (m/s), margin (m) and persistence
+    (frames), the retargeting's :class:`~kinemimic.retarget.kernel.RetargetParams`, whether the moving average
+    runs and its window per joint (samples), the joint limits (n,) rad, whether the velocity limit runs and
+    its limits (n,) rad/s, the up estimate's time constant (s), the forward kinematics
+    (``RobotModel.fk_params``) and the model joint ids whose anchors the balance stage needs."""
+
+    max_speed: float
+    margin: float
+    persist: int
+    rp: Any
+    avg_on: bool
+    windows: Any
+    lower: Any
+    upper: Any
+    vel_on: bool
+    v_max: Any
+    up_tau: float
+    fk: Any
+    want: Any
+
+
+class FrontState(NamedTuple):
+    """The state of the stages before balance, carried between calls: the gate's last positions (20, 3), time
+    (1,) and jump counts (20,), the arms' branches (2,), the moving average's buffer and position, the velocity
+    limit's last pose and time, the up estimate (:data:`UP_STATE_SIZE`,)."""
+
+    gate_last: Any
+    gate_t: Any
+    gate_count: Any
+    branch: Any
+    avg_buf: Any
+    avg_pos: Any
+    vel_q: Any
+    vel_t: Any
+    up: Any
+
+
+class FrontOut(NamedTuple):
+    """Per frame (T leading): gated positions (20, 3), rejected joints (20,), retargeted angles (n,), filtered
+    and limited angles (n,), where a limit bit (n,), the operator's heights and view (4,) (:func:`_heights`),
+    the COM (3,) and the anchors (k, 3)."""
+
+    pg: Any
+    mask: Any
+    raw: Any
+    q: Any
+    limited: Any
+    heights: Any
+    com: Any
+    anc: Any
+
+
+class BalanceOut(NamedTuple):
+    """Per frame (T leading): the balanced pose and the command (n,) rad, the stability and support states,
+    V (3,), the model's margin (m), the legs' shortening (m) and the paper's angles α, β, γ (rad)."""
+
+    q: Any
+    command: Any
+    stability: Any
+    support: Any
+    v: Any
+    margin: Any
+    shortened: Any
+    alpha: Any
+    beta: Any
+    gamma: Any
+
+
+class BalanceIO(NamedTuple):
+    """The balance stage in the fused loop: whether it runs, the IMU's inclination (T, 2) rad and whether there
+    is one, its state (an array of one :data:`~kinemimic.balance.records.STATE_DTYPE` record) and settings
+    (:class:`~kinemimic.balance.records.BalanceParams`), the calibration offsets (n,) rad, its outputs."""
+
+    on: bool
+    imu: Any
+    has_imu: bool
+    state: Any
+    params: Any
+    calibration: Any
+    out: BalanceOut
 
 
 @njit(cache=True)
 def _balance_one(i, q, t, heights, com, anc, limited, lower, upper, bal, scr):
     """Frame i through the balance stage (§5), then the limits (eq. 1) and the calibration offsets (§6.1):
     the balanced pose and the command into ``bal``'s outputs."""
-    _, imu, has_imu, state, bp, cal, bout = bal
-    out_q, out_cmd = bout[0], bout[1]
+    imu, has_imu, bp, cal, bout = bal.imu, bal.has_imu, bal.params, bal.calibration, bal.out
+    out_q, out_cmd = bout.q, bout.command
     row = out_q[i]
     n = row.shape[0]
     for j in range(n):
         row[j] = q[i, j]
     h = heights[i]
-    res = balance_frame(row, t[i], h[0], h[1], h[2], h[3], imu[i, 0], imu[i, 1], has_imu, com[i], anc[i], state[0], bp,
-                        scr)  # fmt: skip
-    store(bout[2:], i, res)
+    res = balance_frame(row, t[i], h[0], h[1], h[2], h[3], imu[i, 0], imu[i, 1], has_imu, com[i], anc[i],
+                        bal.state[0], bp, scr)  # fmt: skip
+    store((bout.stability, bout.support, bout.v, bout.margin, bout.shortened, bout.alpha, bout.beta, bout.gamma), i,
+          res)  # fmt: skip
     for j in range(n):
         x = min(max(row[j], lower[j]), upper[j])
         if x != row[j]:
@@ -133,8 +208,8 @@ def front_frames(P, t, mirror, cfg, state, out, bal):
     the estimated up, the body's turn from the sensor and the legs' nearness to the view's side ``out_heights``
     (T, 4) (:func:`_heights`), and at ``out_q`` the robot's COM ``out_com`` (T, 3) and the anchors
     of joints ``want`` ``out_anc`` (T, k, 3) (``fk``: ``RobotModel.fk_params``). Returns the number of rejected
-    joints. ``cfg``, ``state`` and ``out`` are tuples in :data:`CFG`, :data:`STATE` and :data:`OUT` order;
-    with ``bal`` (:data:`BAL`) on, each frame then goes through the balance stage, the limits and the
+    joints. ``cfg``, ``state`` and ``out`` are :class:`FrontConfig`, :class:`FrontState` and :class:`FrontOut`;
+    with ``bal`` (:class:`BalanceIO`) on, each frame then goes through the balance stage, the limits and the
     calibration (:func:`_balance_one`).
     """
     max_speed, margin, persist, rp, avg_on, windows, lower, upper, vel_on, v_max, up_tau, fk, want = cfg
@@ -142,7 +217,7 @@ def front_frames(P, t, mirror, cfg, state, out, bal):
     out_pg, out_mask, out_raw, out_q, out_limited, out_heights, out_com, out_anc = out
     qpos = fk[11].copy()
     xpos, xmat, anchor = fk_scratch(fk[0].shape[0], fk[7].shape[0])
-    bscr = balance_scratch(bal[4])
+    bscr = balance_scratch(bal.params)
     n = out_q.shape[1]
     pm = np.empty((20, 3))
     ph = np.empty((20, 3))
@@ -164,7 +239,7 @@ def front_frames(P, t, mirror, cfg, state, out, bal):
                       vel_lim, q, out_limited[i])  # fmt: skip
         fk_pose(q, fk, want, qpos, xpos, xmat, anchor, out_com[i], out_anc[i])
         _heights(pm, t[i], up_tau, up_st, out_heights[i])
-        if bal[0]:
+        if bal.on:
             _balance_one(i, out_q, t, out_heights, out_com, out_anc, out_limited, lower, upper, bal, bscr)
     return rejected
 
@@ -183,6 +258,7 @@ def front_frames_parallel(P, t, mirror, cfg, state, out, bal):
     for i in range(T):
         rejected += gate_frame(P[i], t[i], gate_last, gate_t, gate_count, max_speed, margin, persist, out_pg[i],
                                out_mask[i])  # fmt: skip
+    rp_plain = plain_params(rp)  # a parallel loop cannot take the NamedTuple
     pm_all = np.empty((T, 20, 3))
     cand = np.empty((T, 2, 6))
     chunk = 64
@@ -191,7 +267,7 @@ def front_frames_parallel(P, t, mirror, cfg, state, out, bal):
         ph = np.empty((20, 3))
         for i in range(c * chunk, min((c + 1) * chunk, T)):
             _mirrored(out_pg[i], mirror, pm_all[i])
-            retarget_parts(pm_all[i], out_pg[i, 3], ph, rp, mirror, out_raw[i], cand[i])
+            retarget_parts(pm_all[i], out_pg[i, 3], ph, rp_plain, mirror, out_raw[i], cand[i])
     avg = np.empty(n)
     vel_lim = np.empty(n, np.bool_)
     branch_row = np.empty(2, np.int8)
@@ -206,8 +282,8 @@ def front_frames_parallel(P, t, mirror, cfg, state, out, bal):
         xpos, xmat, anchor = fk_scratch(fk[0].shape[0], fk[7].shape[0])
         for i in range(c * chunk, min((c + 1) * chunk, T)):
             fk_pose(out_q[i], fk, want, qpos, xpos, xmat, anchor, out_com[i], out_anc[i])
-    if bal[0]:
-        bscr = balance_scratch(bal[4])
+    if bal.on:
+        bscr = balance_scratch(bal.params)
         for i in range(T):
             _balance_one(i, out_q, t, out_heights, out_com, out_anc, out_limited, lower, upper, bal, bscr)
     return rejected

@@ -2,7 +2,7 @@
 (:func:`retarget_frame`: its stateless part, then each arm's branch), looped over the frames of a sequence
 (batch) or run on one frame (streaming). Same mathematics as :mod:`solver`'s documentation describes;
 :class:`~kinemimic.retarget.solver.Retargeter` packs the robot's rest geometry into a tuple of arrays
-(:data:`PARAMS`) and calls :func:`solve_frames`.
+(:class:`RetargetParams`) and calls :func:`solve_frames`.
 
 Vectors are tuples (:mod:`kinemimic.vec`), so a frame allocates nothing.
 """
@@ -13,9 +13,9 @@ import math
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit
 from numpy.typing import NDArray
 
+from kinemimic._jit import njit
 from kinemimic.vec import add, angle, axpy, cross, dot, norm, reject, rot_cs, scale, sub, unit, v3
 from kinemimic.vec import rotate as vrot
 
@@ -269,11 +269,52 @@ def arm_candidates(w, u0, f0, lo, hi, u, f):
 # ---------------------------------------------------------------------------------------------- one frame
 
 #: The order of the rest-geometry tuple :func:`retarget_frame` takes (built by ``Retargeter``).
-PARAMS = (
-    "standing", "arm_idx", "arm_w", "arm_u0", "arm_f0", "arm_lo", "arm_hi", "leg_idx", "leg_w", "leg_lo",
-    "leg_hi", "leg_t0", "leg_s0", "leg_n0", "leg_L", "trunk_idx", "trunk_w", "neck_idx", "neck_w", "neck_lo",
-    "neck_hi", "eyes_cam", "R_cam_robot", "max_lean", "leg_bias", "hysteresis",
-)  # fmt: skip
+class RetargetParams(NamedTuple):
+    """The robot's rest geometry and the retargeting settings as the compiled code reads them: the standing
+    pose (n,) rad; per arm (left, right) joint indices ``arm_idx`` (2, 3), rest axes ``arm_w`` (2, 3, 3), the
+    upper arm's and forearm's rest directions ``arm_u0``, ``arm_f0`` (2, 3), limits ``arm_lo``/``arm_hi`` (2, 3)
+    rad; the legs as :class:`LegGeometry` lays them out; the trunk roll's joint index (-1: none) and axis (3,);
+    the neck's joint indices (2,) (-1: none), axes (2, 3) and limits (2,) rad; the robot's eyes in the camera
+    frame ``eyes_cam`` (3,) m; the rotation from the camera to the robot facing it ``R_cam_robot`` (3, 3); the
+    head's largest lean (rad), the legs' pitch bias (rad) and the arms' branch hysteresis (rad)."""
+
+    standing: NDArray[np.float64]
+    arm_idx: NDArray[np.int64]
+    arm_w: NDArray[np.float64]
+    arm_u0: NDArray[np.float64]
+    arm_f0: NDArray[np.float64]
+    arm_lo: NDArray[np.float64]
+    arm_hi: NDArray[np.float64]
+    leg_idx: NDArray[np.int64]
+    leg_w: NDArray[np.float64]
+    leg_lo: NDArray[np.float64]
+    leg_hi: NDArray[np.float64]
+    leg_t0: NDArray[np.float64]
+    leg_s0: NDArray[np.float64]
+    leg_n0: NDArray[np.float64]
+    leg_L: NDArray[np.float64]
+    trunk_idx: int
+    trunk_w: NDArray[np.float64]
+    neck_idx: NDArray[np.int64]
+    neck_w: NDArray[np.float64]
+    neck_lo: NDArray[np.float64]
+    neck_hi: NDArray[np.float64]
+    eyes_cam: NDArray[np.float64]
+    R_cam_robot: NDArray[np.float64]
+    max_lean: float
+    leg_bias: float
+    hysteresis: float
+
+
+@njit(cache=True, inline="always")
+def plain_params(rp):
+    """``rp`` (:class:`RetargetParams`) as a plain tuple in field order, for :func:`retarget_parts` inside a
+    numba parallel loop, which cannot take a NamedTuple."""
+    return (
+        rp.standing, rp.arm_idx, rp.arm_w, rp.arm_u0, rp.arm_f0, rp.arm_lo, rp.arm_hi, rp.leg_idx, rp.leg_w,
+        rp.leg_lo, rp.leg_hi, rp.leg_t0, rp.leg_s0, rp.leg_n0, rp.leg_L, rp.trunk_idx, rp.trunk_w, rp.neck_idx,
+        rp.neck_w, rp.neck_lo, rp.neck_hi, rp.eyes_cam, rp.R_cam_robot, rp.max_lean, rp.leg_bias, rp.hysteresis
+    )
 
 
 @njit(cache=True)
@@ -281,7 +322,7 @@ def retarget_parts(p, head_cam, ph, rp, look_at, q_row, cand_row):
     """The stateless part of a frame: joint angles ``q_row`` (n,) but for the arms, whose two solution
     branches go to ``cand_row`` (2, 6), for joint positions p (20, 3) (already mirrored in face-to-face mode);
     ``head_cam`` the operator's head in the camera frame (for the gaze), ``ph`` (20, 3) scratch, ``rp`` the
-    rest geometry (:data:`PARAMS`)."""
+    rest geometry (:class:`RetargetParams`)."""
     (standing, arm_idx, arm_w, arm_u0, arm_f0, arm_lo, arm_hi, leg_idx, leg_w, leg_lo, leg_hi, leg_t0, leg_s0,
      leg_n0, leg_L, trunk_idx, trunk_w, neck_idx, neck_w, neck_lo, neck_hi, eyes_cam, R_cam_robot, max_lean,
      leg_bias, _) = rp  # fmt: skip
@@ -359,7 +400,7 @@ def select_branches(cand_row, rp, branch_state, q_row, branch_row):
     """Each arm's branch from its two candidates ``cand_row`` (2, 6) into ``q_row``: the one nearer the
     standing pose at first, then the current one until it passes a limit by more than the hysteresis and
     the other is better by as much; ``branch_state`` (2,) carries it over (-1: none yet)."""
-    standing, arm_idx, arm_lo, arm_hi, hysteresis = rp[0], rp[1], rp[5], rp[6], rp[25]
+    standing, arm_idx, arm_lo, arm_hi, hysteresis = rp.standing, rp.arm_idx, rp.arm_lo, rp.arm_hi, rp.hysteresis
     for side in range(2):
         lo = arm_lo[side]
         hi = arm_hi[side]

@@ -205,8 +205,8 @@ class Retargeter:
         self._k_standing = np.asarray(r.standing_q, dtype=f64)
         self._k_eyes = np.asarray(self.settings.robot_eyes_cam_m, dtype=f64)
         st = self.settings
-        #: the rest geometry and settings as the kernel's tuple (order: ``kernel.PARAMS``)
-        self.params = (
+        #: the rest geometry and settings as the kernel reads them
+        self.params = kernel.RetargetParams(
             self._k_standing, self._k_arm_idx, self._k_arm_w, self._k_arm_u0, self._k_arm_f0, self._k_arm_lo,
             self._k_arm_hi, self._k_leg_idx, self._k_leg_w, self._k_leg_lo, self._k_leg_hi, self._k_leg_t0,
             self._k_leg_s0, self._k_leg_n0, self._k_leg_L, self._k_trunk_idx, self._k_trunk_w, self._k_neck_idx,
@@ -214,7 +214,6 @@ class Retargeter:
             float(np.deg2rad(st.max_head_lean_deg)), float(np.deg2rad(st.leg_pitch_bias_deg)),
             float(np.deg2rad(st.branch_hysteresis_deg)),
         )  # fmt: skip
-        assert len(self.params) == len(kernel.PARAMS)
 
     # ------------------------------------------------------------------------------------------------ public
 

@@ -9,7 +9,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+
+from kinemimic._jit import njit
 
 
 def quat_to_mat(quat: np.ndarray) -> np.ndarray:

@@ -1,6 +1,8 @@
 """Closed-loop imitation in physics: the pipeline runs at 50 Hz on the latest skeleton frame, as it does live,
-and the robot's simulated IMU feeds the balance stage (paper §5.4) through :class:`kinemimic.balance.imu.GroundTilt`:
-the ground's inclination under the support foot, from the IMU's up and gyroscope and the commanded pose.
+and the robot's simulated IMU feeds the balance stage (paper §5.4) through
+:class:`kinemimic.balance.imu.GroundTilt`: the ground's inclination under the support foot, from the IMU's up
+and gyroscope and the commanded pose. The physics loop is :func:`kinemimic.sim.physics.replay`, as for a
+recorded motion.
 """
 
 from __future__ import annotations
@@ -9,7 +11,7 @@ import numpy as np
 
 from kinemimic.balance.imu import GroundTilt, ImuSettings
 from kinemimic.pipeline import Pipeline
-from kinemimic.sim.physics import CONTROL_DT, SimReport, Simulation
+from kinemimic.sim.physics import CONTROL_DT, SimReport, Simulation, replay
 from kinemimic.skeleton import Skeleton, SkeletonSequence
 
 __all__ = ["ImuSettings", "simulate_closed_loop"]
@@ -52,62 +54,47 @@ def simulate_closed_loop(
         raise ValueError("no tracked frame")
     t_seq = seq.t - seq.t[frames[0]]
     first = pipeline.step(seq.frame(frames[0]))
-    n_settle = int(round(settle_s / CONTROL_DT))
-    for k in range(n_settle):
-        w = 0.5 - 0.5 * np.cos(np.pi * (k + 1) / n_settle)
-        sim.command((1 - w) * robot.standing_q + w * first.q)
-        sim.advance()
     duration = float(t_seq[frames[-1]])
     ticks = int(np.floor(duration / CONTROL_DT)) + 1
-    t = np.arange(ticks) * CONTROL_DT
-    margin = np.full(ticks, np.nan)
-    tilt = np.zeros(ticks)
-    height = np.zeros(ticks)
     ground = GroundTilt(robot, imu) if imu.enabled else None
-    corr = (0.0, 0.0)
-    q_last = first.q
-    fall_time = None
-    j = 0
+    state = {"corr": (0.0, 0.0), "q_last": first.q, "j": 0}
     stab = np.zeros(3, np.int64)
-    for k in range(ticks):
+
+    def command(k: int, t_k: float) -> np.ndarray:
+        """The pipeline's command at tick ``k`` on the newest skeleton (interpolated), the IMU fed back."""
         if any(floor_tilt_rad):
-            set_tilt(min(1.0, t[k] / 2.0))
-        while j + 1 < len(frames) and t_seq[frames[j + 1]] <= t[k]:
+            set_tilt(min(1.0, t_k / 2.0))
+        j = state["j"]
+        while j + 1 < len(frames) and t_seq[frames[j + 1]] <= t_k:
             j += 1
+        state["j"] = j
         if ground is not None:
-            corr = ground.update(sim.imu_up(), q_last, sim.gyro())
+            state["corr"] = ground.update(sim.imu_up(), state["q_last"], sim.gyro())
         src = seq.frame(frames[j])
         pos = src.positions
         if interpolate and j + 1 < len(frames):
             t0_, t1_ = t_seq[frames[j]], t_seq[frames[j + 1]]
-            w = min(max((t[k] - t0_) / max(t1_ - t0_, 1e-9), 0.0), 1.0)
+            w = min(max((t_k - t0_) / max(t1_ - t0_, 1e-9), 0.0), 1.0)
             pos = (1 - w) * src.positions + w * seq.positions[frames[j + 1]]
-        skel = Skeleton(float(t[k]), pos, src.state, src.body_id)  # the tick's time, as live
-        cmd = pipeline.step(skel, imu_rp=corr if ground is not None else None)
+        skel = Skeleton(t_k, pos, src.state, src.body_id)  # the tick's time, as live
+        cmd = pipeline.step(skel, imu_rp=state["corr"] if ground is not None else None)
         stab[cmd.stability] += 1
-        sim.command(cmd.q)
-        q_last = cmd.q
-        if k % 5 == 0:
-            sim.set_intended_tilt(cmd.q)
-        sim.advance()
-        margin[k] = sim.com_margin()
-        tilt[k] = sim.tilt()
-        height[k] = sim.height()
-        if sim.fallen():
-            fall_time = float(t[k])
-            margin, tilt, height, t = margin[: k + 1], tilt[: k + 1], height[: k + 1], t[: k + 1]
-            break
+        state["q_last"] = cmd.q
+        return cmd.q
+
+    r = replay(sim, first.q, ticks, command, settle_s)
     sim.model.opt.gravity[:] = g0
     counts = dict(zip(("stable", "limit", "corrected"), (int(x) for x in stab), strict=True))
     return SimReport(
-        fell=fall_time is not None,
-        fall_time_s=fall_time,
+        fell=r.fall_time_s is not None,
+        fall_time_s=r.fall_time_s,
         duration_s=duration,
-        t=t,
-        com_margin_m=margin,
-        tilt_rad=tilt,
-        height_m=height,
-        foot_slip_m=0.0,
+        t=r.t,
+        com_margin_m=r.com_margin_m,
+        tilt_rad=r.tilt_rad,
+        height_m=r.height_m,
+        foot_slip_m=r.foot_slip_m,
         stability_counts=counts,
         seed=seed,
+        ticks_tilt_over_45=r.ticks_tilt_over_45,
     )

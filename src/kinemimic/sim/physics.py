@@ -11,6 +11,7 @@ corners within a few millimetres of the floor (steadier than contact points, whi
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -255,26 +256,37 @@ class Simulation:
         return float(np.arctan2(up[1], up[2])), float(-np.arctan2(up[0], up[2]))
 
 
-def simulate_motion(
-    motion: Motion,
-    robot: RobotModel,
-    seed: int = 0,
+@dataclass
+class Replay:
+    """What :func:`replay` measured, per control tick (s, m, rad): ``t``, ``com_margin_m``, ``tilt_rad``,
+    ``height_m`` up to the fall, ``fall_time_s`` (None: it stood), ``foot_slip_m`` and ``ticks_tilt_over_45``."""
+
+    t: FloatArray
+    com_margin_m: FloatArray
+    tilt_rad: FloatArray
+    height_m: FloatArray
+    fall_time_s: float | None
+    foot_slip_m: float
+    ticks_tilt_over_45: int
+
+
+def replay(
+    sim: Simulation,
+    q_first: FloatArray,
+    ticks: int,
+    command: Callable[[int, float], FloatArray],
     settle_s: float = 1.0,
     frame_callback: Any = None,
-    backlash: bool = True,
-) -> SimReport:
-    """Replay ``motion`` in physics: ramp from standing to its first pose over ``settle_s``, then command its
-    frames at 50 Hz (interpolated). ``frame_callback(sim, t)`` is called after each control tick (rendering)."""
-    if motion.joint_names != robot.joint_names:
-        raise ValueError(f"motion is for joints of {motion.robot!r}, not {robot.name!r}")
-    sim = Simulation(robot, seed=seed, backlash=backlash)
-    q0 = motion.q[0]
+) -> Replay:
+    """The physics replay loop: ramp from standing to ``q_first`` over ``settle_s``, then at each of ``ticks``
+    control ticks (50 Hz) command ``command(k, t_k)`` (rad), step the physics and measure, until the robot
+    falls. ``frame_callback(sim, t)`` is called after each tick (rendering)."""
+    robot = sim.robot
     n_settle = int(round(settle_s / CONTROL_DT))
     for k in range(n_settle):
         w = 0.5 - 0.5 * np.cos(np.pi * (k + 1) / n_settle)
-        sim.command((1 - w) * robot.standing_q + w * q0)
+        sim.command((1 - w) * robot.standing_q + w * q_first)
         sim.advance()
-    ticks = int(np.floor(motion.duration_s / CONTROL_DT)) + 1
     t = np.arange(ticks) * CONTROL_DT
     margin = np.full(ticks, np.nan)
     tilt = np.zeros(ticks)
@@ -282,10 +294,9 @@ def simulate_motion(
     fall_time = None
     slip = 0.0
     prev_soles = sim.sole_positions()
-    t0 = motion.t[0]
     over45 = 0
     for k in range(ticks):
-        qk = motion.sample(t0 + t[k])
+        qk = command(k, float(t[k]))
         sim.command(qk)
         if k % 5 == 0:
             sim.set_intended_tilt(qk)
@@ -305,17 +316,36 @@ def simulate_motion(
             fall_time = float(t[k])
             margin, tilt, height, t = margin[: k + 1], tilt[: k + 1], height[: k + 1], t[: k + 1]
             break
+    return Replay(t, margin, tilt, height, fall_time, slip, over45)
+
+
+def simulate_motion(
+    motion: Motion,
+    robot: RobotModel,
+    seed: int = 0,
+    settle_s: float = 1.0,
+    frame_callback: Any = None,
+    backlash: bool = True,
+) -> SimReport:
+    """Replay ``motion`` in physics: ramp from standing to its first pose over ``settle_s``, then command its
+    frames at 50 Hz (interpolated). ``frame_callback(sim, t)`` is called after each control tick (rendering)."""
+    if motion.joint_names != robot.joint_names:
+        raise ValueError(f"motion is for joints of {motion.robot!r}, not {robot.name!r}")
+    sim = Simulation(robot, seed=seed, backlash=backlash)
+    ticks = int(np.floor(motion.duration_s / CONTROL_DT)) + 1
+    t0 = motion.t[0]
+    r = replay(sim, motion.q[0], ticks, lambda k, tk: motion.sample(t0 + tk), settle_s, frame_callback)
     counts = {name: int(np.sum(motion.stability == i)) for i, name in enumerate(("stable", "limit", "corrected"))}
     return SimReport(
-        fell=fall_time is not None,
-        fall_time_s=fall_time,
+        fell=r.fall_time_s is not None,
+        fall_time_s=r.fall_time_s,
         duration_s=float(motion.duration_s),
-        t=t,
-        com_margin_m=margin,
-        tilt_rad=tilt,
-        height_m=height,
-        foot_slip_m=slip,
+        t=r.t,
+        com_margin_m=r.com_margin_m,
+        tilt_rad=r.tilt_rad,
+        height_m=r.height_m,
+        foot_slip_m=r.foot_slip_m,
         stability_counts=counts,
         seed=seed,
-        ticks_tilt_over_45=over45,
+        ticks_tilt_over_45=r.ticks_tilt_over_45,
     )
