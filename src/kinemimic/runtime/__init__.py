@@ -32,7 +32,14 @@ from kinemimic.runtime.loop import (
     ThreadedSink,
     Writer,
 )
-from kinemimic.runtime.operator import OperatorSelector, OperatorSettings, hand_raised
+from kinemimic.runtime.operator import (
+    OperatorEvent,
+    OperatorSelector,
+    OperatorSettings,
+    OperatorTime,
+    hand_raised,
+    operator_time,
+)
 from kinemimic.runtime.stats import LoopStats, WriteLog, summary_ms
 from kinemimic.runtime.watchdog import Blend, Ramp, Watchdog, WatchdogState
 
@@ -48,8 +55,10 @@ __all__ = [
     "LoopStats",
     "MonotonicClock",
     "NullSink",
+    "OperatorEvent",
     "OperatorSelector",
     "OperatorSettings",
+    "OperatorTime",
     "Ramp",
     "RunResult",
     "Runtime",
@@ -62,5 +71,6 @@ __all__ = [
     "Writer",
     "apply_command",
     "hand_raised",
+    "operator_time",
     "summary_ms",
 ]

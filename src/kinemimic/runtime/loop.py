@@ -12,7 +12,7 @@ missed and skipped, with the loop waiting for the next deadline (no catching up)
 3. decides the command: imitation (``pipeline.step`` on the latest skeleton, or on the last two blended by
    time with ``skeleton="interpolate"``; ``pipeline.hold`` between frames with ``skeleton="hold"``, which uses
    each 25 Hz frame twice as the paper does), a hold (stopped, or no skeleton for 0.5 s), a cosine ramp to the
-   robot's safe standing pose (no skeleton for 2 s; ``off``; Ctrl-C; the end of a run), or a smooth blend back
+   robot's safe standing pose (nobody is the operator; no skeleton for 2 s; ``off``; Ctrl-C; the end of a run), or a smooth blend back
    into imitation (after any of these, an operator change or a mode change);
 4. hands the command to every sink. Sinks never block the loop: the one that writes to hardware does so in its
    own thread (:class:`ThreadedSink`) and records when the bytes were written, for the latency statistics.
@@ -42,7 +42,8 @@ from kinemimic.errors import ConfigError, KinemimicError
 from kinemimic.motion import JointCommand
 from kinemimic.runtime.clock import Clock, MonotonicClock, run_on_deadlines
 from kinemimic.runtime.commands import ControlState, apply_command, put_command
-from kinemimic.runtime.operator import OperatorSelector, OperatorSettings
+from kinemimic.runtime.latency import camera_latency
+from kinemimic.runtime.operator import OperatorSelector, OperatorSettings, operator_time
 from kinemimic.runtime.stats import LoopStats, WriteLog, summary_ms
 from kinemimic.runtime.watchdog import Blend, Ramp, Watchdog, WatchdogState, limit_step
 from kinemimic.skeleton import Skeleton
@@ -361,6 +362,8 @@ class Runtime:
         self._op_id: int | None = None
         self._last_fed_t: float | None = None
         self._last_frame_arrival: float | None = None
+        self._t_step: float | None = None
+        self._step_intervals: deque[float] = deque(maxlen=1000)
         self._duration_s: float | None = None
         self._t0 = 0.0
         self._t_last_tick = 0.0
@@ -580,7 +583,7 @@ class Runtime:
         wd = self.watchdog.state(now)
         if wd is WatchdogState.OK and self._hist:
             return self._imitate(now, fresh)
-        if wd is WatchdogState.SAFE:
+        if wd is WatchdogState.SAFE or self.operator.operator_id is None:  # nobody leads: the safe pose
             self._blend_pending = True
             self._reset_pending = True
             if self._safe_ramp is None:
@@ -608,6 +611,9 @@ class Runtime:
         if step:
             cmd = self.pipeline.step(skeleton)
             self._last_fed_t = skeleton.t
+            if self._t_step is not None:
+                self._step_intervals.append(now - self._t_step)
+            self._t_step = now
         else:
             cmd = self.pipeline.hold(now)
         if not np.all(np.isfinite(cmd.q)) or cmd.q.shape != self._q_out.shape:
@@ -666,7 +672,10 @@ class Runtime:
     def stats(self) -> dict[str, Any]:
         """Statistics of the run so far (all times in ms): ticks, missed ticks, period, jitter, compute time
         and the latency from skeleton arrival to bytes written (p50/p99/max over every sink with a
-        ``write_log``), plus the source's counters, commands and the end reason. Ready for ``json.dump``."""
+        ``write_log``), plus the source's counters, commands and the end reason; ``operator``: the seconds
+        with an operator, the changes of operator and their ids; from a camera or video source also
+        ``pose_ms`` and ``camera_to_wire_ms`` (:func:`kinemimic.runtime.latency.camera_latency`). Ready for
+        ``json.dump``."""
         out: dict[str, Any] = {"rate_hz": self.settings.rate_hz}
         out.update(self.loop_stats.as_dict())
         latencies: list[float] = []
@@ -696,6 +705,9 @@ class Runtime:
         out["bad_pipeline_output"] = self.counters["bad_pipeline_output"]
         out["velocity_clamped"] = self.counters["velocity_clamped"]
         out["operator_events"] = [dataclasses.asdict(e) for e in self.operator.events]
+        took = operator_time(self.operator.history, self._t0, self._t_last_tick)
+        out["operator"] = {"seconds": round(took.seconds, 3), "changes": took.changes, "ids": list(took.ids)}
+        out.update(camera_latency(out["source"], latencies, self.pipeline, self._step_intervals))
         out["end_reason"] = self._end_reason
         out["realtime"] = self.realtime
         return out

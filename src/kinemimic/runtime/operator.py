@@ -10,7 +10,13 @@ A hand is raised when HandLeft or HandRight (the wrist when the hand is not trac
   is released, and anyone who has been raising a hand for ``raise_hold_s`` by then takes over at once.
 
 Everyone else is ignored. With ``policy="first"`` no gesture is needed: the first tracked body takes control
-(for single-person recordings); the release rules are the same.
+(for single-person recordings); the release rules are the same. ``policy="auto"`` fits the scene: a person
+who is the only tracked body in view for ``settle_s`` (1 s) takes control without a gesture; with several in
+view, the raised hand picks one (a raised hand also picks a person alone, after ``raise_hold_s``). After a
+switch with one person in view, the settling time starts again.
+
+:attr:`OperatorSelector.history` keeps every change of operator (``(t, body id or None)``), for
+:func:`operator_time`: the seconds of a take with an operator and the number of times control passed to a person.
 
 Pure logic with explicit times: :meth:`OperatorSelector.update` takes the bodies of one frame and the frame's
 time (s); no threads, no clock.
@@ -19,37 +25,39 @@ time (s); no threads, no clock.
 from __future__ import annotations
 
 from collections import deque
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 from kinemimic.skeleton import NOT_TRACKED, Joint, Skeleton
 
-__all__ = ["OperatorEvent", "OperatorSelector", "OperatorSettings", "hand_raised"]
+__all__ = ["OperatorEvent", "OperatorSelector", "OperatorSettings", "OperatorTime", "hand_raised", "operator_time"]
 
-POLICIES = ("raise_hand", "first")
+POLICIES = ("raise_hand", "first", "auto")
 
 
 @dataclass(frozen=True)
 class OperatorSettings:
     """``raise_hold_s`` s a hand must stay up; ``margin_m`` m above the head; ``lost_timeout_s`` s out of view
-    before control is released; ``policy`` ``"raise_hand"`` (the paper) or ``"first"``."""
+    before control is released; ``policy`` ``"raise_hand"`` (the paper), ``"first"`` or ``"auto"``;
+    ``settle_s`` s a person must be alone in view to take control under ``"auto"``."""
 
     raise_hold_s: float = 0.5
     margin_m: float = 0.05
     lost_timeout_s: float = 2.0
     policy: str = "raise_hand"
+    settle_s: float = 1.0
 
     def __post_init__(self) -> None:
         if self.policy not in POLICIES:
             raise ValueError(f"OperatorSettings.policy must be one of {POLICIES}, got {self.policy!r}")
-        if self.raise_hold_s < 0 or self.lost_timeout_s < 0:
-            raise ValueError("OperatorSettings: raise_hold_s and lost_timeout_s must be >= 0 s")
+        if self.raise_hold_s < 0 or self.lost_timeout_s < 0 or self.settle_s < 0:
+            raise ValueError("OperatorSettings: raise_hold_s, lost_timeout_s and settle_s must be >= 0 s")
 
 
 @dataclass(frozen=True)
 class OperatorEvent:
     """``kind`` is ``"acquired"`` or ``"released"``; ``reason`` says why (``raised_hand``, ``first``,
-    ``switch``, ``lost``)."""
+    ``alone`` (the only person in view for ``settle_s``), ``switch``, ``lost``)."""
 
     t: float
     kind: str
@@ -81,8 +89,49 @@ def hand_raised(s: Skeleton, margin_m: float = 0.05) -> bool:
     return False
 
 
+@dataclass(frozen=True)
+class OperatorTime:
+    """Of a take: ``seconds`` with an operator, ``changes`` (times control passed to a person during it, the
+    first operator included), ``ids`` (the operators, in order)."""
+
+    seconds: float
+    changes: int
+    ids: tuple[int, ...]
+
+
+def operator_time(history: Sequence[tuple[float, int | None]], t_start: float, t_end: float) -> OperatorTime:
+    """:class:`OperatorTime` of the interval [``t_start``, ``t_end``] s from ``history``: ``(t, operator id or
+    None)`` changes in time order (:attr:`OperatorSelector.history`); before the first entry, no operator."""
+    current: int | None = None
+    for t, bid in history:
+        if t > t_start:
+            break
+        current = bid
+    seconds = 0.0
+    changes = 0
+    ids: list[int] = [] if current is None else [current]
+    since = t_start
+    for t, bid in history:
+        if t <= t_start:
+            continue
+        if t > t_end:
+            break
+        if current is not None:
+            seconds += t - since
+        if bid is not None and bid != current:
+            changes += 1
+            ids.append(bid)
+        current, since = bid, t
+    if current is not None:
+        seconds += max(t_end - since, 0.0)
+    return OperatorTime(seconds, changes, tuple(ids))
+
+
 class OperatorSelector:
-    """Who controls the robot: :meth:`update` per frame returns the operator's skeleton, or None."""
+    """Who controls the robot: :meth:`update` per frame returns the operator's skeleton, or None.
+
+    ``on_event``, when set, is called with each :class:`OperatorEvent` as it happens (on the caller's thread).
+    """
 
     def __init__(self, settings: OperatorSettings | None = None) -> None:
         self.settings = settings or OperatorSettings()
@@ -91,23 +140,37 @@ class OperatorSelector:
         self._raised_since: dict[int, float] = {}
         self._order: dict[int, int] = {}
         self._n_raises = 0
+        self._alone: tuple[int, float] | None = None  # (the only body in view, since when)
         self.events: deque[OperatorEvent] = deque(maxlen=256)
+        #: Every change of operator: ``(t, body id)`` when one takes control, ``(t, None)`` when released.
+        self.history: list[tuple[float, int | None]] = []
+        self.on_event: Callable[[OperatorEvent], None] | None = None
+
+    def _emit(self, event: OperatorEvent) -> None:
+        self.events.append(event)
+        self.history.append((event.t, event.body_id if event.kind == "acquired" else None))
+        if self.on_event is not None:
+            self.on_event(event)
 
     def switch(self, t: float) -> None:
         """Release the operator at ``t`` s (the ``switch_operator`` command); whoever then raises a hand for
-        ``raise_hold_s`` takes over (a hand already up counts from the first frame after the switch)."""
+        ``raise_hold_s`` takes over (a hand already up counts from the first frame after the switch); under
+        ``"auto"`` a person alone in view takes over again after ``settle_s``."""
         if self.operator_id is not None:
-            self.events.append(OperatorEvent(float(t), "released", self.operator_id, "switch"))
+            self._emit(OperatorEvent(float(t), "released", self.operator_id, "switch"))
         self.operator_id = None
         self._last_seen = None
         self._raised_since.clear()
+        self._alone = None
 
     def reset(self) -> None:
         """Forget everything (a new run)."""
         self.operator_id = None
         self._last_seen = None
         self._raised_since.clear()
+        self._alone = None
         self.events.clear()
+        self.history.clear()
 
     def update(self, bodies: Sequence[Skeleton], t: float) -> Skeleton | None:
         """The operator's skeleton in this frame of ``bodies`` at ``t`` s, or None (no operator, or not in
@@ -129,6 +192,12 @@ class OperatorSelector:
                     self._order[bid] = self._n_raises
             else:
                 self._raised_since.pop(bid, None)
+        if len(present) == 1:
+            (only,) = present
+            if self._alone is None or self._alone[0] != only:
+                self._alone = (only, t)
+        else:
+            self._alone = None
 
         if self.operator_id is not None:
             op = present.get(self.operator_id)
@@ -137,29 +206,34 @@ class OperatorSelector:
                 return op
             if self._last_seen is not None and t - self._last_seen < st.lost_timeout_s:
                 return None
-            self.events.append(OperatorEvent(t, "released", self.operator_id, "lost"))
+            self._emit(OperatorEvent(t, "released", self.operator_id, "lost"))
             self.operator_id = None
             self._last_seen = None
 
-        candidate = self._candidate(present, t)
-        if candidate is None:
+        found = self._candidate(present, t)
+        if found is None:
             return None
+        candidate, reason = found
         self.operator_id = candidate
         self._last_seen = t
-        self.events.append(OperatorEvent(t, "acquired", candidate, "first" if st.policy == "first" else "raised_hand"))
+        self._emit(OperatorEvent(t, "acquired", candidate, reason))
         return present[candidate]
 
-    def _candidate(self, present: dict[int, Skeleton], t: float) -> int | None:
+    def _candidate(self, present: dict[int, Skeleton], t: float) -> tuple[int, str] | None:
         if not present:
             return None
         if self.settings.policy == "first":
-            return min(present)
+            return min(present), "first"
         ready = [
             bid
             for bid, since in self._raised_since.items()
             if bid in present and t - since >= self.settings.raise_hold_s - 1e-9
         ]
-        if not ready:
-            return None
-        # The one who raised first; the order of raising breaks ties between equal start times.
-        return min(ready, key=lambda bid: (self._raised_since[bid], self._order.get(bid, 0)))
+        if ready:
+            # The one who raised first; the order of raising breaks ties between equal start times.
+            return min(ready, key=lambda bid: (self._raised_since[bid], self._order.get(bid, 0))), "raised_hand"
+        if self.settings.policy == "auto" and self._alone is not None:
+            only, since = self._alone
+            if t - since >= self.settings.settle_s - 1e-9:
+                return only, "alone"
+        return None
