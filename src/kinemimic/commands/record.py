@@ -10,6 +10,7 @@ from collections.abc import Callable
 from typing import Any
 
 from kinemimic.commands._common import emit_json, load_robot
+from kinemimic.commands.operator_report import announce_operator, check_operator, operator_summary
 from kinemimic.commands.run import (
     add_live_options,
     build_pipeline,
@@ -222,6 +223,7 @@ def run(args: argparse.Namespace) -> int:
             keys.on_stop = gate.request_stop
             keys.start()
         started = True
+        announce_operator(rt)
         with stop_on_sigterm(gate.request_stop):
             result = rt.run()
     finally:
@@ -236,7 +238,12 @@ def run(args: argparse.Namespace) -> int:
         raise KinemimicError(
             f"nothing was recorded (the run ended by {result.reason} before the recording started); nothing written"
         )
-    motion.save(out)
+    took = operator_summary(rt, gate.t_start or 0.0, (gate.t_start or 0.0) + motion.duration_s + 1.0 / motion.fps)
+    code = check_operator(took, args.allow_empty)
+    if code:
+        print(f"kinemimic: {out} not written", file=sys.stderr)
+    else:
+        motion.save(out)
     sink_errors(sinks)
     reports = [sink_report(s) for s in sinks]
     summary = {
@@ -247,6 +254,8 @@ def run(args: argparse.Namespace) -> int:
         "robot": motion.robot,
         "mode": motion.mode,
         "reason": result.reason,
+        **took,
+        "written": not code,
         "sinks": reports,
     }
     if args.json:
@@ -258,4 +267,4 @@ def run(args: argparse.Namespace) -> int:
         )
         for line in describe_sinks(reports):
             print(line)
-    return 0
+    return code

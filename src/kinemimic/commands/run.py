@@ -13,6 +13,7 @@ from dataclasses import replace
 from typing import Any
 
 from kinemimic.commands._common import add_pipeline, add_robot, emit_json, load_robot, pipeline_settings
+from kinemimic.commands.operator_report import announce_operator, check_operator
 from kinemimic.errors import ConfigError, KinemimicError, LinkError, MissingExtraError
 
 DESCRIPTION = """\
@@ -46,9 +47,15 @@ def add_live_options(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--operator",
-        default="raise_hand",
-        choices=("raise_hand", "first"),
-        help="who leads: whoever raises a hand for 0.5 s (default), or the first body seen",
+        default="auto",
+        choices=("auto", "raise_hand", "first"),
+        help="who leads: auto (default: one person in view after 1 s; of several, whoever raises a hand for "
+        "0.5 s), raise_hand (always the gesture) or first (the first body seen)",
+    )
+    p.add_argument(
+        "--allow-empty",
+        action="store_true",
+        help="a take in which nobody was the operator is not an error (exit 0)",
     )
     p.add_argument(
         "--rt-priority",
@@ -270,6 +277,7 @@ def run(args: argparse.Namespace) -> int:
                 flush=True,
             )
         started = True
+        announce_operator(rt)
         with stop_on_sigterm(rt.stop):
             result = rt.run(args.duration)
     finally:
@@ -298,6 +306,10 @@ def run(args: argparse.Namespace) -> int:
                 "realtime",
             )
         },
+        **{k: stats[k] for k in ("pose_ms", "camera_to_wire_ms") if k in stats},
+        "operator_s": stats["operator"]["seconds"],
+        "operator_changes": stats["operator"]["changes"],
+        "operator_ids": stats["operator"]["ids"],
         "sinks": reports,
     }
     if args.stats_json:
@@ -317,4 +329,4 @@ def run(args: argparse.Namespace) -> int:
         )
         for line in describe_sinks(reports):
             print(line)
-    return 0
+    return check_operator(summary, args.allow_empty, "run")

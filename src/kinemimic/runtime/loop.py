@@ -12,8 +12,8 @@ missed and skipped, with the loop waiting for the next deadline (no catching up)
 3. decides the command: imitation (``pipeline.step`` on the latest skeleton, or on the last two blended by
    time with ``skeleton="interpolate"``; ``pipeline.hold`` between frames with ``skeleton="hold"``, which uses
    each 25 Hz frame twice as the paper does), a hold (stopped, or no skeleton for 0.5 s), a cosine ramp to the
-   robot's safe standing pose (nobody is the operator; no skeleton for 2 s; ``off``; Ctrl-C; the end of a run), or a smooth blend back
-   into imitation (after any of these, an operator change or a mode change);
+   robot's safe standing pose (nobody is the operator; no skeleton for 2 s; ``off``; Ctrl-C; the end of a
+   run), or a smooth blend back into imitation (after any of these, an operator change or a mode change);
 4. hands the command to every sink. Sinks never block the loop: the one that writes to hardware does so in its
    own thread (:class:`ThreadedSink`) and records when the bytes were written, for the latency statistics.
 

@@ -12,8 +12,9 @@ A hand is raised when HandLeft or HandRight (the wrist when the hand is not trac
 Everyone else is ignored. With ``policy="first"`` no gesture is needed: the first tracked body takes control
 (for single-person recordings); the release rules are the same. ``policy="auto"`` fits the scene: a person
 who is the only tracked body in view for ``settle_s`` (1 s) takes control without a gesture; with several in
-view, the raised hand picks one (a raised hand also picks a person alone, after ``raise_hold_s``). After a
-switch with one person in view, the settling time starts again.
+view, the raised hand picks one (a raised hand also picks a person alone, after ``raise_hold_s``). Frames in
+which nobody is seen, up to ``ALONE_GAP_S`` (0.5 s) in a row, do not restart the settling time (a camera's
+detector misses frames). After a switch with one person in view, the settling time starts again.
 
 :attr:`OperatorSelector.history` keeps every change of operator (``(t, body id or None)``), for
 :func:`operator_time`: the seconds of a take with an operator and the number of times control passed to a person.
@@ -33,6 +34,8 @@ from kinemimic.skeleton import NOT_TRACKED, Joint, Skeleton
 __all__ = ["OperatorEvent", "OperatorSelector", "OperatorSettings", "OperatorTime", "hand_raised", "operator_time"]
 
 POLICIES = ("raise_hand", "first", "auto")
+#: Frames without anyone shorter than this (s) do not restart the settling time (a detector misses frames).
+ALONE_GAP_S = 0.5
 
 
 @dataclass(frozen=True)
@@ -141,6 +144,7 @@ class OperatorSelector:
         self._order: dict[int, int] = {}
         self._n_raises = 0
         self._alone: tuple[int, float] | None = None  # (the only body in view, since when)
+        self._alone_seen = 0.0
         self.events: deque[OperatorEvent] = deque(maxlen=256)
         #: Every change of operator: ``(t, body id)`` when one takes control, ``(t, None)`` when released.
         self.history: list[tuple[float, int | None]] = []
@@ -196,8 +200,9 @@ class OperatorSelector:
             (only,) = present
             if self._alone is None or self._alone[0] != only:
                 self._alone = (only, t)
-        else:
-            self._alone = None
+            self._alone_seen = t
+        elif present or (self._alone is not None and t - self._alone_seen > ALONE_GAP_S):
+            self._alone = None  # several in view, or the one person gone for longer than a detection gap
 
         if self.operator_id is not None:
             op = present.get(self.operator_id)

@@ -213,8 +213,15 @@ def load(path: str | Path, format: str | None = None, **options: object) -> Skel
     """Read a recording into a :class:`SkeletonSequence` (camera frame, metres, seconds, Kinect joint order).
 
     ``format`` is one of :data:`FORMATS`, or None to detect it from the content (:func:`detect_format`);
+    a video file (``.mp4``, ``.avi``, ``.webm``, ``.mov``; ``format="video"``) goes through the pose model and
+    the operator rule (:func:`kinemimic.sources.video.read_video`);
     ``options`` go to the format's reader (e.g. ``scale=`` for BVH, ``labels=`` for UTKinect).
     """
+    if format in (None, "video"):
+        from kinemimic.sources.video import is_video, read_video
+
+        if format == "video" or is_video(path):
+            return read_video(path, **options)  # type: ignore[arg-type]
     fmt = detect_format(path) if format is None else format
     if fmt == "msrc12":
         from kinemimic.sources import msrc12 as reader

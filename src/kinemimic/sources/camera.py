@@ -22,9 +22,10 @@ neck base. (Kinect puts ShoulderCenter 0.30 above its own shoulders, which sit l
 0.30 it came level with the ears on ``bus.jpg``.) State from MediaPipe's visibility: >= 0.5 tracked, >= 0.2
 inferred, else not tracked (a synthesised joint takes the least visibility of its parts).
 
-MediaPipe has no track ids; :class:`BodyTracker` keeps one id per person by nearest hip centre from frame to
-frame. The model file comes from the ``model`` option, else ``$KINEMIMIC_POSE_MODEL``, else a cached download
-of the official ``pose_landmarker_full.task`` (:func:`resolve_model`); nothing is downloaded at import.
+MediaPipe has no track ids; :class:`BodyTracker` keeps one id per person by nearest hip centre from frame.
+The model file comes from the ``model`` option, else ``$KINEMIMIC_POSE_MODEL``, else the user cache, else the
+shared folder's ``models/mediapipe``, else a download of the official ``pose_landmarker_full.task`` into the
+cache (:func:`resolve_model`); nothing is downloaded at import.
 """
 
 from __future__ import annotations
@@ -34,7 +35,9 @@ import math
 import os
 import sys
 import tempfile
+import time
 import urllib.request
+from collections import deque
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -58,6 +61,7 @@ __all__ = [
     "blazepose_to_kinect",
     "download_model",
     "estimate_translation",
+    "model_places",
     "resolve_model",
     "user_cache_dir",
 ]
@@ -147,18 +151,38 @@ def download_model(url: str, target: Path, timeout_s: float = 60.0) -> Path:
     return target
 
 
+#: Where the shared folder (:func:`kinemimic.shared.shared_dir`) keeps the pose model.
+SHARED_MODEL = Path("models") / "mediapipe" / MODEL_FILENAME
+_AUTO: Any = object()
+
+
+def model_places(cache_dir: Path | None = None, shared_root: Path | None = _AUTO) -> list[tuple[str, Path | None]]:
+    """The places :func:`resolve_model` looks in after the option and ``$KINEMIMIC_POSE_MODEL``, in order:
+    ``("cache", <cache>/models/pose_landmarker_full.task)`` and ``("shared", <shared>/models/mediapipe/...)``
+    (path None when there is no shared folder)."""
+    cache = (cache_dir if cache_dir is not None else user_cache_dir()) / "models" / MODEL_FILENAME
+    if shared_root is _AUTO:
+        from kinemimic.shared import shared_dir
+
+        shared_root = shared_dir()
+    return [("cache", cache), ("shared", None if shared_root is None else Path(shared_root) / SHARED_MODEL)]
+
+
 def resolve_model(
     option: str | os.PathLike[str] | None = None,
     *,
     download: bool = True,
     url: str = MODEL_URL,
     cache_dir: Path | None = None,
+    shared_root: Path | None = _AUTO,
 ) -> Path:
-    """The pose model file: ``option`` (``?model=PATH``), else ``$KINEMIMIC_POSE_MODEL``, else
-    ``<cache>/models/pose_landmarker_full.task``, downloaded from ``url`` on first use when ``download``.
+    """The pose model file, looked up in this order: ``option`` (``?model=PATH``), ``$KINEMIMIC_POSE_MODEL``,
+    the user cache ``<cache>/models/pose_landmarker_full.task``, the shared folder's
+    ``models/mediapipe/pose_landmarker_full.task`` (``shared_root``, default :func:`kinemimic.shared.shared_dir`;
+    None: none), and only then a download from ``url`` into the cache (when ``download``).
 
-    ConfigError naming the setting when a given path does not exist, or when no model is found and downloading
-    is off.
+    ConfigError naming the setting when a given path (option, variable) does not exist; when nothing is found
+    (and the download is off or fails), ConfigError listing each place tried and what was there.
     """
     if option:
         p = Path(option).expanduser()
@@ -171,12 +195,25 @@ def resolve_model(
         if not p.is_file():
             raise ConfigError(f"{ENV_MODEL}={env}: no such pose model file")
         return p
-    cached = (cache_dir if cache_dir is not None else user_cache_dir()) / "models" / MODEL_FILENAME
-    if cached.is_file():
-        return cached
+    tried = ["?model=PATH (not given)", f"${ENV_MODEL} (not set)"]
+    places = model_places(cache_dir, shared_root)
+    for name, path in places:
+        if path is None:
+            tried.append(f"the {name} folder (not found)")
+        elif path.is_file():
+            return path
+        else:
+            tried.append(f"{path} (no such file)")
+    cached = places[0][1]
+    assert cached is not None
     if not download:
-        raise ConfigError(f"no pose model: pass ?model=PATH, set {ENV_MODEL}, or allow the download to {cached}")
-    return download_model(url, cached)
+        tried.append("download (off)")
+        raise ConfigError("no pose model; tried: " + "; ".join(tried))
+    try:
+        return download_model(url, cached)
+    except KinemimicError as exc:
+        tried.append(f"download from {url} ({str(exc).split(': ', 1)[-1].split('; pass')[0]})")
+        raise ConfigError("no pose model; tried: " + "; ".join(tried)) from None
 
 
 def _import_mediapipe() -> Any:
@@ -312,24 +349,52 @@ def blazepose_to_kinect(
     return p, state
 
 
+def _apart_m(a: FloatArray, b: FloatArray, depth_weight: float = 0.25) -> float:
+    """How far apart two hip centres (3,) m are as a camera sees them: their bearings' difference times the
+    mean depth, plus ``depth_weight`` of the depth difference. The depth of a monocular pose is the least sure
+    coordinate (at 6 m it wanders by half a metre from frame to frame), the bearing the surest."""
+    za, zb = max(float(a[2]), 0.1), max(float(b[2]), 0.1)
+    z = 0.5 * (za + zb)
+    dx = (a[0] / za - b[0] / zb) * z
+    dy = (a[1] / za - b[1] / zb) * z
+    return math.sqrt(dx * dx + dy * dy + (depth_weight * (za - zb)) ** 2)
+
+
 class BodyTracker:
     """Stable body ids for detections without ids: each detection takes the id of the nearest body of the
-    previous frames (HipCenter distance under ``max_jump_m``, seen within ``max_age_s``), greedily by
-    distance; the rest get new ids (1, 2, ...)."""
+    previous frames (HipCenter distance under ``max_jump_m``, measured across the view with a quarter of the
+    depth difference, :func:`_apart_m`; seen within ``max_age_s``), greedily by distance; the rest get new ids
+    (1, 2, ...). :meth:`unique` drops a second detection of one person (MediaPipe sometimes reports a body
+    twice)."""
 
-    def __init__(self, max_jump_m: float = 0.6, max_age_s: float = 1.0) -> None:
+    def __init__(self, max_jump_m: float = 0.6, max_age_s: float = 1.0, same_person_m: float = 0.2) -> None:
         self.max_jump_m = float(max_jump_m)
         self.max_age_s = float(max_age_s)
+        self.same_person_m = float(same_person_m)
         self._tracks: dict[int, tuple[FloatArray, float]] = {}
         self._next_id = 1
+
+    def unique(self, points_m: list[FloatArray], scores: list[float]) -> list[int]:
+        """Indices of the detections to keep: of two whose points (each (K, 3) m, e.g. HipCenter and Head)
+        are all within ``same_person_m`` of each other across the view (depth ignored: two detections of one
+        person can differ by a metre in depth), the one with the higher ``score`` (e.g. visible joints)."""
+        order = sorted(range(len(points_m)), key=lambda i: -scores[i])
+        keep: list[int] = []
+
+        def same(a: FloatArray, b: FloatArray) -> bool:
+            a, b = np.atleast_2d(a), np.atleast_2d(b)
+            return all(_apart_m(pa, pb, 0.0) <= self.same_person_m for pa, pb in zip(a, b, strict=True))
+
+        for i in order:
+            if not any(same(points_m[i], points_m[k]) for k in keep):
+                keep.append(i)
+        return sorted(keep)
 
     def assign(self, hip_centers_m: list[FloatArray], t: float) -> list[int]:
         """Ids for the detections with HipCenter ``hip_centers_m`` (each (3,) m) at time ``t`` s."""
         self._tracks = {k: v for k, v in self._tracks.items() if t - v[1] <= self.max_age_s}
         pairs = sorted(
-            (float(np.linalg.norm(h - pos)), i, k)
-            for i, h in enumerate(hip_centers_m)
-            for k, (pos, _) in self._tracks.items()
+            (_apart_m(h, pos), i, k) for i, h in enumerate(hip_centers_m) for k, (pos, _) in self._tracks.items()
         )
         ids: list[int | None] = [None] * len(hip_centers_m)
         used: set[int] = set()
@@ -354,7 +419,8 @@ class PoseEstimator:
     """A MediaPipe ``PoseLandmarker`` returning Kinect skeletons: :meth:`detect` (``mode="image"``,
     independent images) or :meth:`detect_video` (``mode="video"``, frames of one stream in time order:
     MediaPipe tracks between them). ``num_poses`` people at most; ``fov_deg`` the camera's horizontal field of
-    view (deg)."""
+    view (deg); ``max_side`` px: larger images are scaled down to it first (the model sees 256 px anyway;
+    None: as given)."""
 
     def __init__(
         self,
@@ -366,6 +432,7 @@ class PoseEstimator:
         min_detection_confidence: float = 0.5,
         min_presence_confidence: float = 0.5,
         min_tracking_confidence: float = 0.5,
+        max_side: int | None = None,
     ) -> None:
         if mode not in ("image", "video"):
             raise ConfigError(f"PoseEstimator: mode must be 'image' or 'video', got {mode!r}")
@@ -374,8 +441,11 @@ class PoseEstimator:
         self._mp = _import_mediapipe()
         from mediapipe.tasks.python import BaseOptions, vision
 
+        if max_side is not None and max_side < 16:
+            raise ConfigError(f"max_side={max_side}: must be at least 16 px")
         self.model_path = resolve_model(model)
         self.mode = mode
+        self.max_side = max_side
         self.fov_deg = float(fov_deg)
         self.tracker = BodyTracker()
         self._last_ms = -1
@@ -398,17 +468,24 @@ class PoseEstimator:
             msg = f"model={self.model_path}: MediaPipe cannot load it: {failure} {detail}"
             raise ConfigError(msg.strip())
 
-    def _image(self, rgb: NDArray[np.uint8]) -> Any:
+    def _image(self, rgb: NDArray[np.uint8]) -> tuple[Any, int, int]:
         a = np.ascontiguousarray(rgb, dtype=np.uint8)
         if a.ndim != 3 or a.shape[2] != 3:
             raise ValueError(f"PoseEstimator: an RGB image must have shape (H, W, 3), got {a.shape}")
-        return self._mp.Image(image_format=self._mp.ImageFormat.SRGB, data=a)
+        h, w = a.shape[:2]
+        if self.max_side is not None and max(h, w) > self.max_side:
+            cv2 = _import_cv2()
+            k = self.max_side / max(h, w)
+            a = cv2.resize(a, (max(1, round(w * k)), max(1, round(h * k))), interpolation=cv2.INTER_AREA)
+            h, w = a.shape[:2]
+        return self._mp.Image(image_format=self._mp.ImageFormat.SRGB, data=a), w, h
 
     def detect(self, rgb: NDArray[np.uint8], t: float = 0.0) -> list[Skeleton]:
         """The people in one RGB image (H, W, 3) uint8, as skeletons stamped ``t`` s (image mode)."""
         if self.mode != "image":
             raise ConfigError("PoseEstimator.detect needs mode='image'; use detect_video in video mode")
-        return self._skeletons(self._landmarker.detect(self._image(rgb)), rgb.shape[1], rgb.shape[0], t)
+        image, w, h = self._image(rgb)
+        return self._skeletons(self._landmarker.detect(image), w, h, t)
 
     def detect_video(self, rgb: NDArray[np.uint8], t: float) -> list[Skeleton]:
         """The people in one frame of a stream at ``t`` s (video mode; ``t`` must increase)."""
@@ -416,8 +493,8 @@ class PoseEstimator:
             raise ConfigError("PoseEstimator.detect_video needs mode='video'")
         ms = max(int(round(t * 1000.0)), self._last_ms + 1)
         self._last_ms = ms
-        result = self._landmarker.detect_for_video(self._image(rgb), ms)
-        return self._skeletons(result, rgb.shape[1], rgb.shape[0], t)
+        image, w, h = self._image(rgb)
+        return self._skeletons(self._landmarker.detect_for_video(image, ms), w, h, t)
 
     def _skeletons(self, result: Any, width: int, height: int, t: float) -> list[Skeleton]:
         poses = []
@@ -428,6 +505,10 @@ class PoseEstimator:
             if world.shape != (N_LANDMARKS, 3) or image.shape != (N_LANDMARKS, 2):
                 continue
             poses.append(blazepose_to_kinect(world, image, vis, width, height, self.fov_deg))
+        keep = self.tracker.unique(
+            [p[[Joint.HIP_CENTER, Joint.HEAD]] for p, _ in poses], [float(np.sum(st)) for _, st in poses]
+        )
+        poses = [poses[i] for i in keep]
         ids = self.tracker.assign([p[Joint.HIP_CENTER] for p, _ in poses], t)
         return [Skeleton(t, p, s, bid) for (p, s), bid in zip(poses, ids, strict=True)]
 
@@ -441,12 +522,45 @@ class PoseEstimator:
 # Live sources.
 
 
-class VideoSource(ThreadedSource):
+def _summary_ms(values_s: Any) -> dict[str, Any]:
+    a = np.fromiter(values_s, dtype=np.float64)
+    if a.size == 0:
+        return {"n": 0, "p50": None, "p99": None, "max": None}
+    p50, p99 = np.percentile(a, [50.0, 99.0]) * 1e3
+    top = round(float(a.max()) * 1e3, 3)
+    return {"n": int(a.size), "p50": round(float(p50), 3), "p99": round(float(p99), 3), "max": top}
+
+
+class _PoseSource(ThreadedSource):
+    """A source whose frames go through the pose model: it times the pose stage (colour conversion, scaling
+    and inference) per frame, and stamps each frame with its capture time (``t_arrival``)."""
+
+    def __init__(self, clock: Clock | None, queue_frames: int) -> None:
+        super().__init__(clock, queue_frames)
+        self.pose_s: deque[float] = deque(maxlen=100_000)
+
+    def _pose(self, bgr: NDArray[np.uint8], t: float) -> list[Skeleton]:
+        t0 = time.perf_counter()
+        rgb = self._cv2.cvtColor(bgr, self._cv2.COLOR_BGR2RGB)  # type: ignore[attr-defined]
+        out = self.estimator.detect_video(rgb, t)  # type: ignore[attr-defined]
+        self.pose_s.append(time.perf_counter() - t0)
+        return out
+
+    def stats(self) -> dict[str, Any]:
+        out = super().stats()
+        out["capture_time"] = True
+        out["pose_ms"] = _summary_ms(list(self.pose_s))
+        return out
+
+
+class VideoSource(_PoseSource):
     """``video:PATH``: the people in a video file, frame by frame (MediaPipe video mode).
 
     With ``realtime`` (default) frames are published at the video's own pace (frames that inference could not
     keep up with are skipped); without it every frame is processed as fast as possible. ``loop`` starts over
-    at the end. Skeleton ``t`` is the frame's time in the video (s, increasing across loops).
+    at the end. Skeleton ``t`` is the frame's time in the video (s, increasing across loops); ``t_arrival``
+    the frame's capture time on the clock: when it is due at the video's pace (``realtime``), else when it
+    was read. ``max_side`` px scales larger frames down before the pose model.
     """
 
     name = "video"
@@ -460,6 +574,7 @@ class VideoSource(ThreadedSource):
         loop: bool = False,
         realtime: bool = True,
         fov_deg: float = DEFAULT_FOV_DEG,
+        max_side: int | None = None,
         clock: Clock | None = None,
         queue_frames: int = DEFAULT_QUEUE_FRAMES,
     ) -> None:
@@ -472,7 +587,9 @@ class VideoSource(ThreadedSource):
         if not self._cap.isOpened():
             raise InputFormatError(self.path, None, "cannot open as a video")
         try:
-            self.estimator = PoseEstimator(model, mode="video", num_poses=num_poses, fov_deg=fov_deg)
+            self.estimator = PoseEstimator(
+                model, mode="video", num_poses=num_poses, fov_deg=fov_deg, max_side=max_side
+            )
         except BaseException:
             self._cap.release()
             raise
@@ -498,6 +615,9 @@ class VideoSource(ThreadedSource):
                         break
                     i += 1
                     self.frames_skipped += 1
+                t_capture = t_start + i * dt
+            else:
+                t_capture = self.clock.now()
             ok, bgr = self._cap.read()
             if not ok:
                 if self.loop and self.frames_read > 0:
@@ -507,18 +627,17 @@ class VideoSource(ThreadedSource):
             self.frames_read += 1
             t = i * dt
             i += 1
-            rgb = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
-            self._publish(self.estimator.detect_video(rgb, t))
+            self._publish(self._pose(bgr, t), t_capture)
 
     def _release(self) -> None:
         self._cap.release()
         self.estimator.close()
 
 
-class CameraSource(ThreadedSource):
+class CameraSource(_PoseSource):
     """``camera:INDEX``: the people in front of a camera (OpenCV capture, MediaPipe video mode), frames
-    stamped on arrival. ``size`` (width, height) px asks the camera for a resolution. Skeleton ``t`` is the
-    arrival time (s, on the source's clock)."""
+    stamped with their capture time (when the capture returned them). ``size`` (width, height) px asks the
+    camera for a resolution. Skeleton ``t`` is the capture time (s, on the source's clock)."""
 
     name = "camera"
 
@@ -530,6 +649,7 @@ class CameraSource(ThreadedSource):
         num_poses: int = 2,
         fov_deg: float = DEFAULT_FOV_DEG,
         size: tuple[int, int] | None = None,
+        max_side: int | None = None,
         clock: Clock | None = None,
         queue_frames: int = DEFAULT_QUEUE_FRAMES,
     ) -> None:
@@ -539,7 +659,9 @@ class CameraSource(ThreadedSource):
         if not self._cap.isOpened():
             raise ConfigError(f"camera:{index}: cannot open camera {index}")
         try:
-            self.estimator = PoseEstimator(model, mode="video", num_poses=num_poses, fov_deg=fov_deg)
+            self.estimator = PoseEstimator(
+                model, mode="video", num_poses=num_poses, fov_deg=fov_deg, max_side=max_side
+            )
         except BaseException:
             self._cap.release()
             raise
@@ -549,7 +671,6 @@ class CameraSource(ThreadedSource):
         self.index = int(index)
 
     def _produce(self) -> None:
-        cv2 = self._cv2
         failures = 0
         while not self.stopping:
             ok, bgr = self._cap.read()
@@ -562,8 +683,7 @@ class CameraSource(ThreadedSource):
                 self._stop.wait(0.02)
                 continue
             failures = 0
-            rgb = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
-            self._publish(self.estimator.detect_video(rgb, t), t)
+            self._publish(self._pose(bgr, t), t)
 
     def _release(self) -> None:
         self._cap.release()

@@ -484,8 +484,8 @@ class ScriptedSource:
 KINDS = ("file", "video", "camera", "udp")
 _OPTIONS = {
     "file": ("loop", "format", "speed"),
-    "video": ("loop", "model", "num_poses", "realtime", "fov_deg"),
-    "camera": ("model", "num_poses", "fov_deg", "width", "height"),
+    "video": ("loop", "model", "num_poses", "realtime", "fov_deg", "max_side"),
+    "camera": ("model", "num_poses", "fov_deg", "width", "height", "max_side"),
     "udp": ("max_bytes",),
 }
 
@@ -515,7 +515,8 @@ def split_spec(spec: str) -> tuple[str, str, dict[str, str]]:
 
 def parse_source(spec: str, *, clock: Clock | None = None) -> LiveSource:
     """A live source from its spec: ``file:PATH[?loop=1&format=F&speed=X]``,
-    ``video:PATH[?model=M&num_poses=N&loop=1&realtime=0&fov_deg=D]``, ``camera:INDEX[?model=M&num_poses=N]``,
+    ``video:PATH[?model=M&num_poses=N&loop=1&realtime=0&fov_deg=D&max_side=PX]``,
+    ``camera:INDEX[?model=M&num_poses=N&max_side=PX]``,
     ``udp:[HOST:]PORT[?max_bytes=B]`` (HOST defaults to 127.0.0.1).
 
     A malformed spec raises a one-line :class:`ConfigError` naming it; a file that cannot be read raises
@@ -543,6 +544,7 @@ def parse_source(spec: str, *, clock: Clock | None = None) -> LiveSource:
 
     num_poses = _number(spec, "num_poses", opt.get("num_poses", "2"), int)
     fov = _number(spec, "fov_deg", opt.get("fov_deg", str(camera.DEFAULT_FOV_DEG)))
+    max_side = _number(spec, "max_side", opt["max_side"], int) if "max_side" in opt else None
     if kind == "video":
         return camera.VideoSource(
             target,
@@ -551,6 +553,7 @@ def parse_source(spec: str, *, clock: Clock | None = None) -> LiveSource:
             loop=_bool(spec, "loop", opt.get("loop", "0")),
             realtime=_bool(spec, "realtime", opt.get("realtime", "1")),
             fov_deg=fov,
+            max_side=max_side,
             clock=clock,
         )
     try:
@@ -563,4 +566,6 @@ def parse_source(spec: str, *, clock: Clock | None = None) -> LiveSource:
             _number(spec, "width", opt.get("width", "640"), int),
             _number(spec, "height", opt.get("height", "480"), int),
         )
-    return camera.CameraSource(index, model=opt.get("model"), num_poses=num_poses, fov_deg=fov, size=size, clock=clock)
+    return camera.CameraSource(
+        index, model=opt.get("model"), num_poses=num_poses, fov_deg=fov, size=size, max_side=max_side, clock=clock
+    )
