@@ -205,7 +205,7 @@ def test_udp_source_receives_frames_and_survives_bad_datagrams() -> None:
         assert f is not None and [b.body_id for b in f.bodies] == [3]
         assert _wait_for(lambda: sum(src.errors.values()) >= 5)
         errs = src.stats()["errors"]
-        assert errs["not_json"] >= 2 and errs["version"] == 1
+        assert errs["not_json"] >= 1 and errs["too_large"] == 1 and errs["version"] == 1
         assert errs["shape"] == 1 and errs["not_finite"] == 1
         assert not src.done and src.error is None
     finally:

@@ -17,8 +17,10 @@ the source. The listener binds 127.0.0.1 unless another host is asked for.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
+import re
 import socket
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -41,6 +43,7 @@ __all__ = [
     "decode_frame",
     "encode_frame",
     "parse_udp_address",
+    "precheck",
 ]
 
 SCHEMA = "kinemimic.skeleton"
@@ -49,8 +52,22 @@ VERSION = 1
 MAX_DATAGRAM_BYTES = 65536
 #: Most bodies in one frame (a Kinect v1 tracks 6; MediaPipe as many as asked).
 MAX_BODIES = 16
+#: Most datagrams parsed a second (beyond :func:`precheck`); a sensor sends 15-60 frames a second.
+MAX_DECODES_PER_S = 1000.0
+#: Receive buffer asked of the OS (bytes), so that good frames behind a burst of junk are not lost.
+RECEIVE_BUFFER_BYTES = 1 << 20
 #: Largest coordinate magnitude accepted (m): anything farther is not a person in front of a sensor.
 MAX_COORDINATE_M = 100.0
+
+#: Most objects in a valid frame: the frame, and per body itself, "joints" and "state".
+MAX_OBJECTS = 1 + 3 * MAX_BODIES
+#: Most lists in a valid frame: "bodies", and per body "positions", its 20 rows and "state".
+MAX_LISTS = 1 + (2 + N_JOINTS) * MAX_BODIES
+#: Deepest nesting of a valid frame: frame { bodies [ body { positions [ row [ .
+MAX_DEPTH = 5
+# MAX_DEPTH + 1 opening brackets with nothing between them but other openings, keys and values that open no
+# container and close none: a cheap bound that never rejects a frame of the schema (its depth is 5).
+_TOO_DEEP = re.compile(rb"[\[{](?:[^\[\]{}]*[\[{]){%d}" % MAX_DEPTH)
 
 _JOINT_KEYS = {j.name.replace("_", ""): j for j in Joint}
 
@@ -155,10 +172,27 @@ def _body(obj: Any, k: int, t: float) -> Skeleton:
     return Skeleton(t, p, state, int(bid))
 
 
-def decode_frame(data: bytes, max_bytes: int = MAX_DATAGRAM_BYTES) -> NetworkFrame:
-    """Validate and decode one datagram; raises :class:`SchemaError` naming what is wrong."""
+def precheck(data: bytes, max_bytes: int = MAX_DATAGRAM_BYTES) -> None:
+    """Reject, before any parsing, a datagram whose parse could cost more than a valid frame's: longer than
+    ``max_bytes``, more than :data:`MAX_BODIES` bodies (``"id"`` keys), more objects or lists than that many
+    bodies can hold (:data:`MAX_OBJECTS`, :data:`MAX_LISTS`), or nested deeper than the schema
+    (:data:`MAX_DEPTH`). Each test is one pass of C code over the bytes (``bytes.count``, a regex); a
+    datagram that passes costs ``json.loads`` at most a bounded number of containers. SchemaError codes
+    ``too_large`` (size, bodies, containers) and ``too_deep``."""
     if len(data) > max_bytes:
         raise SchemaError("too_large", f"datagram of {len(data)} bytes exceeds {max_bytes}")
+    if data.count(b'"id"') > MAX_BODIES:
+        raise SchemaError("too_large", f"more than {MAX_BODIES} bodies in one frame")
+    if data.count(b"{") > MAX_OBJECTS or data.count(b"[") > MAX_LISTS:
+        raise SchemaError("too_large", f"more objects or lists than {MAX_BODIES} bodies hold")
+    if _TOO_DEEP.search(data) is not None:
+        raise SchemaError("too_deep", f"nested deeper than {MAX_DEPTH} levels")
+
+
+def decode_frame(data: bytes, max_bytes: int = MAX_DATAGRAM_BYTES) -> NetworkFrame:
+    """Validate and decode one datagram (:func:`precheck` first); raises :class:`SchemaError` naming what is
+    wrong."""
+    precheck(data, max_bytes)
     try:
         text = data.decode("utf-8")
     except UnicodeDecodeError:
@@ -250,7 +284,12 @@ class UdpSource(ThreadedSource):
     """Receives :func:`decode_frame` datagrams on ``host``:``port`` (port 0: an ephemeral port, see
     :attr:`address`). Each valid datagram becomes a frame (arrival stamped on ``clock``); each invalid one is
     counted in ``errors`` by its code and dropped. The socket is bound when the source is made (so a port in
-    use fails at once, as :class:`~kinemimic.errors.ConfigError`)."""
+    use fails at once, as :class:`~kinemimic.errors.ConfigError`).
+
+    What any input can cost the loop is bounded: the socket is read in the source's own thread; a datagram is
+    :func:`precheck`-ed (a few passes of C code) before it is parsed; at most ``max_decodes_per_s`` datagrams
+    a second are parsed (a sensor sends 15-60; the rest of a flood is counted as ``over_budget`` and
+    dropped); decoded frames wait in the bounded latest-wins queue the loop drains each tick."""
 
     name = "udp"
 
@@ -260,10 +299,13 @@ class UdpSource(ThreadedSource):
         port: int = 0,
         *,
         max_bytes: int = MAX_DATAGRAM_BYTES,
+        max_decodes_per_s: float = MAX_DECODES_PER_S,
         clock: Clock | None = None,
         queue_frames: int = DEFAULT_QUEUE_FRAMES,
     ) -> None:
         super().__init__(clock, queue_frames)
+        if not max_decodes_per_s > 0:
+            raise ConfigError(f"max_decodes_per_s={max_decodes_per_s}: must be > 0")
         self.max_bytes = int(max_bytes)
         family = socket.AF_INET6 if ":" in host else socket.AF_INET
         self._sock = socket.socket(family, socket.SOCK_DGRAM)
@@ -272,9 +314,14 @@ class UdpSource(ThreadedSource):
         except OSError as exc:
             self._sock.close()
             raise ConfigError(f"source udp:{host}:{port}: cannot listen: {exc.strerror or exc}") from None
+        with contextlib.suppress(OSError):  # room for good frames behind a burst of junk (capped by the OS)
+            self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RECEIVE_BUFFER_BYTES)
         self._sock.settimeout(0.1)
         self.address: tuple[str, int] = self._sock.getsockname()[:2]
         self.last_sender_t: float | None = None
+        self.max_decodes_per_s = float(max_decodes_per_s)
+        self._tokens = self.max_decodes_per_s / 10.0
+        self._t_tokens: float | None = None
 
     def _produce(self) -> None:
         bufsize = self.max_bytes + 1  # one byte more, so an oversize datagram is seen as such
@@ -289,12 +336,27 @@ class UdpSource(ThreadedSource):
                 raise
             t_arrival = self.clock.now()
             try:
+                precheck(data, self.max_bytes)
+                if not self._take_token(t_arrival):
+                    self.errors["over_budget"] += 1
+                    continue
                 frame = decode_frame(data, self.max_bytes)
             except SchemaError as exc:
                 self.errors[exc.code] += 1
                 continue
             self.last_sender_t = frame.t
             self._publish(frame.bodies, t_arrival)
+
+    def _take_token(self, now: float) -> bool:
+        """The decode budget: ``max_decodes_per_s`` datagrams a second, bursts of a tenth of a second."""
+        rate = self.max_decodes_per_s
+        if self._t_tokens is not None:
+            self._tokens = min(rate / 10.0, self._tokens + (now - self._t_tokens) * rate)
+        self._t_tokens = now
+        if self._tokens < 1.0:
+            return False
+        self._tokens -= 1.0
+        return True
 
     def _release(self) -> None:
         self._sock.close()

@@ -59,13 +59,15 @@ def read_video(
     operator: Any = None,
     every: int = 1,
     end_s: float | None = None,
+    keep_bodies: bool = False,
 ) -> SkeletonSequence:
     """The operator's skeletons in the video ``path``, one per frame processed (see the module docstring).
 
     ``model`` the pose model (:func:`kinemimic.sources.camera.resolve_model`), ``num_poses`` people at most,
     ``operator`` :class:`~kinemimic.runtime.operator.OperatorSettings` (default ``policy="auto"``); ``every``
     processes every n-th frame only and ``end_s`` stops at that time in the video (both for quick looks:
-    the defaults process the whole file). InputFormatError when the file cannot be read as a video or has no
+    the defaults process the whole file); ``keep_bodies`` keeps everyone seen in ``source["bodies"]`` (a
+    tuple of skeletons per frame, with their ids). InputFormatError when the file cannot be read as a video or has no
     frames; when nobody ever becomes the operator the sequence has no tracked frame.
     """
     from kinemimic.runtime.operator import OperatorSelector, OperatorSettings, operator_time
@@ -99,6 +101,7 @@ def read_video(
         state: list[np.ndarray] = []
         pose_s: list[float] = []
         people = 0
+        seen: list[tuple[Any, ...]] = []
         i = 0
         t_wall = time.perf_counter()
         try:
@@ -116,6 +119,8 @@ def read_video(
                 bodies = est.detect_video(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), t)
                 pose_s.append(time.perf_counter() - t0)
                 people = max(people, len(bodies))
+                if keep_bodies:
+                    seen.append(tuple(bodies))
                 op = selector.update(bodies, t)
                 ts.append(t)
                 if op is None:
@@ -132,7 +137,7 @@ def read_video(
     if not ts:
         raise InputFormatError(path, None, "the video has no frames")
     took = operator_time(selector.history, ts[0], ts[-1] + every / fps)
-    source = {
+    source: dict[str, Any] = {
         "path": str(path),
         "format": "video",
         "fps": fps / every,
@@ -148,5 +153,7 @@ def read_video(
             "events": [dataclasses.asdict(e) for e in selector.events],
         },
     }
+    if keep_bodies:
+        source["bodies"] = seen
     body = took.ids[0] if took.ids else 0
     return SkeletonSequence(np.asarray(ts), np.asarray(pos), np.asarray(state), source, body)
