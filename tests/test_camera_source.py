@@ -153,7 +153,7 @@ def test_model_resolution_order(tmp_path: Path, monkeypatch: pytest.MonkeyPatch)
     assert resolve_model(None, cache_dir=cache) == env
     monkeypatch.delenv(ENV_MODEL)
     with pytest.raises(ConfigError, match=ENV_MODEL):
-        resolve_model(None, cache_dir=cache, download=False)
+        resolve_model(None, cache_dir=cache, download=False, shared_root=None)
     cached.parent.mkdir(parents=True)
     cached.write_bytes(b"PK")
     assert resolve_model(None, cache_dir=cache, download=False) == cached
@@ -164,10 +164,65 @@ def test_model_resolution_order(tmp_path: Path, monkeypatch: pytest.MonkeyPatch)
         resolve_model(None, cache_dir=cache)
 
 
+def test_model_lookup_each_step_with_a_missing_file(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """option -> $KINEMIMIC_POSE_MODEL -> user cache -> shared models folder -> download; each step tried with
+    its file missing, then present."""
+    monkeypatch.delenv(ENV_MODEL, raising=False)
+    cache, shared = tmp_path / "cache", tmp_path / "shared"
+    cached = cache / "models" / "pose_landmarker_full.task"
+    in_shared = shared / "models" / "mediapipe" / "pose_landmarker_full.task"
+    source = tmp_path / "served.task"  # what the "download" serves (a local URL: no network)
+    source.write_bytes(b"PK\x03\x04 a model")
+    absent_url = (tmp_path / "nowhere.task").as_uri()
+    kw = {"cache_dir": cache, "shared_root": shared}
+
+    # nothing anywhere, the download fails: the error lists every place tried, in order
+    with pytest.raises(ConfigError) as ei:
+        resolve_model(None, url=absent_url, **kw)
+    msg = str(ei.value)
+    places = ["?model=PATH", ENV_MODEL, str(cached), str(in_shared), "download from " + absent_url]
+    assert all(p in msg for p in places), msg
+    assert [msg.index(p) for p in places] == sorted(msg.index(p) for p in places)
+    assert not cached.exists()  # a failed download leaves nothing in the cache
+    with pytest.raises(ConfigError, match=r"shared folder \(not found\).*download \(off\)"):
+        resolve_model(None, download=False, cache_dir=cache, shared_root=None)
+    # the download, when nothing is kept anywhere: into the cache
+    assert resolve_model(None, url=source.as_uri(), **kw) == cached
+    cached.unlink()
+    # the shared folder comes before any download (the URL is never tried)
+    in_shared.parent.mkdir(parents=True)
+    in_shared.write_bytes(b"PK shared")
+    assert resolve_model(None, url=absent_url, **kw) == in_shared
+    # the user cache comes before the shared folder
+    cached.write_bytes(b"PK cached")
+    assert resolve_model(None, url=absent_url, **kw) == cached
+    # the variable comes before the cache; set to a missing file, it is an error naming it (not skipped)
+    env = tmp_path / "env.task"
+    monkeypatch.setenv(ENV_MODEL, str(env))
+    with pytest.raises(ConfigError, match=f"{ENV_MODEL}=.*no such pose model"):
+        resolve_model(None, **kw)
+    env.write_bytes(b"PK env")
+    assert resolve_model(None, **kw) == env
+    # the option comes first; a missing one is an error naming it
+    opt = tmp_path / "opt.task"
+    with pytest.raises(ConfigError, match="model=.*no such pose model"):
+        resolve_model(opt, **kw)
+    opt.write_bytes(b"PK opt")
+    assert resolve_model(opt, **kw) == opt
+
+
+def test_the_shared_model_is_found_through_kinemimic_shared(shared: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.delenv(ENV_MODEL, raising=False)
+    monkeypatch.setenv("KINEMIMIC_SHARED", str(shared))
+    empty_cache = Path(pytest.importorskip("tempfile").mkdtemp())
+    got = resolve_model(None, cache_dir=empty_cache, download=False)
+    assert got == shared / "models" / "mediapipe" / "pose_landmarker_full.task"
+
+
 def test_download_path_with_a_local_url(shared: Path, tmp_path: Path) -> None:
     model = shared / "models" / "mediapipe" / "pose_landmarker_full.task"
     cache = tmp_path / "cache"
-    got = resolve_model(None, cache_dir=cache, url=model.as_uri())  # the download code path, offline
+    got = resolve_model(None, cache_dir=cache, url=model.as_uri(), shared_root=None)  # the download path, offline
     assert got == cache / "models" / "pose_landmarker_full.task"
     assert got.read_bytes() == model.read_bytes()
     bad = tmp_path / "bad.task"

@@ -254,3 +254,147 @@ def test_a_port_in_use_is_a_config_error() -> None:
             UdpSource("127.0.0.1", a.address[1])
     finally:
         a.close()
+
+
+# ------------------------------------------------------------------------------------------------------------
+# Hostile input: what a datagram can cost, and a flood beside good frames.
+
+
+def _hostile() -> dict[str, bytes]:
+    """Datagrams a hostile or broken sender might send, each under the 64 KB limit."""
+    P20 = [[0.1, 0.2, 2.0]] * N_JOINTS
+    many = enc(msg(bodies=[{"id": i, "positions": P20[:1]} for i in range(900)]))[:60000]
+    return {
+        "hundreds of bodies": enc(msg(bodies=[{"id": i, "joints": {"HEAD": [0, 1, 2]}} for i in range(400)])),
+        "hundreds of bodies, cut": many,
+        "deep lists": b"[" * 60000,
+        "deep objects": b'{"a":' * 12000,
+        "many lists": b"[[1]," * 12000 + b"[]]",
+        "nested six deep": b'{"bodies":[{"positions":[[[0]]]}]}',
+        "binary": bytes(range(256)) * 230,
+    }
+
+
+def test_hostile_datagrams_are_rejected_before_they_are_parsed(monkeypatch: pytest.MonkeyPatch) -> None:
+    import kinemimic.sources.network as net
+
+    calls = []
+    real = json.loads
+    monkeypatch.setattr(net.json, "loads", lambda *a, **k: (calls.append(1), real(*a, **k))[1])
+    for name, data in _hostile().items():
+        if name == "binary":
+            continue  # not UTF-8: rejected by the decoder before json.loads too
+        with pytest.raises(SchemaError) as ei:
+            decode_frame(data)
+        assert ei.value.code in ("too_large", "too_deep"), (name, ei.value)
+    assert calls == []  # none of them reached the JSON parser
+    # the largest frames of the schema pass the prechecks: 16 bodies, by rows or by name, pretty-printed too
+    bodies = [body(i, x=0.1 * i) for i in range(16)]
+    for by_name in (False, True):
+        data = encode_frame(bodies, 1.0, by_name=by_name)
+        for d in (data, json.dumps(real(data), indent=2).encode()):
+            assert len(decode_frame(d).bodies) == 16
+    assert len(calls) == 4
+
+
+class _StepLog:
+    """A stand-in pipeline that records the skeletons it is stepped with (the runtime's logic around it is
+    what is tested)."""
+
+    def __init__(self) -> None:
+        from types import SimpleNamespace
+
+        self.robot = SimpleNamespace(standing_q=np.zeros(2), max_velocity_rad_s=np.full(2, 50.0))
+        self.mode = "show"
+        self.t: list[float] = []
+
+    def step(self, s: Skeleton):
+        from kinemimic.motion import JointCommand
+
+        self.t.append(s.t)
+        return JointCommand(s.t, np.zeros(2))
+
+    def hold(self, t: float):
+        from kinemimic.motion import JointCommand
+
+        return JointCommand(t, np.zeros(2), held=True)
+
+    def reset(self) -> None:
+        pass
+
+
+def _flood_run(seconds: float) -> dict:
+    """A 50 Hz runtime on a UDP source for ``seconds`` s while good frames arrive at 30 Hz, each with three
+    hostile datagrams beside it (two of them 60 KB), plus a burst of 20 large ones every 0.2 s."""
+    import threading
+
+    from kinemimic.runtime import ListSink, MonotonicClock, OperatorSettings, Runtime, RuntimeSettings
+
+    clock = MonotonicClock()
+    src = UdpSource("127.0.0.1", 0, clock=clock)
+    pipe = _StepLog()
+    rt = Runtime(pipe, src, [ListSink(clock)], clock, RuntimeSettings(operator=OperatorSettings(policy="first")))
+    hostile = list(_hostile().values())
+    big = [hostile[0], hostile[2], hostile[6]]
+    sent = {"good": 0, "bad": 0}
+    stop = threading.Event()
+
+    def sender() -> None:
+        tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        t0 = time.perf_counter()
+        k = 0
+        while not stop.is_set() and time.perf_counter() - t0 < seconds - 0.6:
+            tx.sendto(encode_frame([body(1)], 1.0 + k / 30.0, frame=k), src.address)
+            sent["good"] += 1
+            for j in range(3):
+                tx.sendto(hostile[(3 * k + j) % len(hostile)], src.address)
+                sent["bad"] += 1
+            if k % 6 == 0:
+                for j in range(20):
+                    tx.sendto(big[j % 3], src.address)
+                    sent["bad"] += 1
+            k += 1
+            time.sleep(max(0.0, t0 + k / 30.0 - time.perf_counter()))
+        tx.close()
+
+    th = threading.Thread(target=sender, daemon=True)
+    th.start()
+    try:
+        rt.run(duration_s=seconds)
+    finally:
+        stop.set()
+        th.join(2.0)
+    st = rt.stats()
+    return {
+        "sent": sent,
+        "missed": st["missed_ticks"],
+        "ticks": st["ticks"],
+        "operator_frames": st["operator_frames"],
+        "dropped": st["source"]["dropped"],
+        "errors": st["source"]["errors"],
+        "stepped": pipe.t,
+    }
+
+
+@pytest.mark.slow
+def test_a_flood_beside_good_frames_costs_no_tick_and_every_good_frame_is_followed() -> None:
+    """The loop's own statistics say whether a tick was missed. A missed tick can also come from the machine
+    (another process taking both cores for 20 ms); a flood that starved the loop would miss ticks in every
+    run, so the test passes when one of three 3 s runs misses none; every run must follow every good frame."""
+    runs = []
+    for _ in range(3):
+        r = _flood_run(3.0)
+        runs.append(r)
+        good, bad = r["sent"]["good"], r["sent"]["bad"]
+        assert good >= 60 and bad >= 3 * good
+        assert r["operator_frames"] == good, r  # every good frame reached the operator selection
+        assert r["dropped"] == 0
+        assert sum(r["errors"].values()) == bad, r  # every hostile datagram was counted, none taken as a frame
+        assert r["errors"].get("over_budget", 0) == 0
+        stepped = r["stepped"]
+        assert stepped == sorted(stepped) and stepped[-1] == pytest.approx(1.0 + (good - 1) / 30.0)
+        assert len(stepped) >= 0.9 * good  # hold mode steps once a tick on the newest frame
+        if r["missed"] == 0:
+            break
+    else:
+        pytest.fail(f"missed ticks in every run: {[r['missed'] for r in runs]}")

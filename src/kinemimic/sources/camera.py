@@ -360,11 +360,18 @@ def _apart_m(a: FloatArray, b: FloatArray, depth_weight: float = 0.25) -> float:
     return math.sqrt(dx * dx + dy * dy + (depth_weight * (za - zb)) ** 2)
 
 
+#: Tracking: how far (m) a hip centre may move between frames, plus how fast (m/s) over a detection gap.
+SAME_FRAME_M = 0.15
+MAX_SPEED_M_S = 2.0
+#: Tracking: the weight of a depth difference against a difference across the view.
+DEPTH_WEIGHT = 0.1
+
+
 class BodyTracker:
     """Stable body ids for detections without ids: each detection takes the id of the nearest body of the
-    previous frames (HipCenter distance under ``max_jump_m``, measured across the view with a quarter of the
-    depth difference, :func:`_apart_m`; seen within ``max_age_s``), greedily by distance; the rest get new ids
-    (1, 2, ...). :meth:`unique` drops a second detection of one person (MediaPipe sometimes reports a body
+    previous frames (HipCenter distance measured across the view with a tenth of the depth difference,
+    :func:`_apart_m`; under ``SAME_FRAME_M`` plus ``MAX_SPEED_M_S`` times the time since that body was seen,
+    at most ``max_jump_m``; seen within ``max_age_s``), greedily by distance; the rest get new ids (1, 2, ...). :meth:`unique` drops a second detection of one person (MediaPipe sometimes reports a body
     twice)."""
 
     def __init__(self, max_jump_m: float = 0.6, max_age_s: float = 1.0, same_person_m: float = 0.2) -> None:
@@ -394,13 +401,15 @@ class BodyTracker:
         """Ids for the detections with HipCenter ``hip_centers_m`` (each (3,) m) at time ``t`` s."""
         self._tracks = {k: v for k, v in self._tracks.items() if t - v[1] <= self.max_age_s}
         pairs = sorted(
-            (_apart_m(h, pos), i, k) for i, h in enumerate(hip_centers_m) for k, (pos, _) in self._tracks.items()
+            (_apart_m(h, pos, DEPTH_WEIGHT), i, k, t - seen)
+            for i, h in enumerate(hip_centers_m)
+            for k, (pos, seen) in self._tracks.items()
         )
         ids: list[int | None] = [None] * len(hip_centers_m)
         used: set[int] = set()
-        for d, i, k in pairs:
-            if d > self.max_jump_m:
-                break
+        for d, i, k, age in pairs:
+            if d > min(self.max_jump_m, SAME_FRAME_M + MAX_SPEED_M_S * max(age, 0.0)):
+                continue
             if ids[i] is None and k not in used:
                 ids[i] = k
                 used.add(k)
