@@ -13,7 +13,15 @@ import numpy as np
 import pytest
 
 from kinemimic.motion import JointCommand
-from kinemimic.runtime import FakeClock, ListSink, OperatorSelector, OperatorSettings, Runtime, hand_raised
+from kinemimic.runtime import (
+    FakeClock,
+    ListSink,
+    OperatorSelector,
+    OperatorSettings,
+    Runtime,
+    RuntimeSettings,
+    hand_raised,
+)
 from kinemimic.skeleton import INFERRED, N_JOINTS, NOT_TRACKED, TRACKED, Joint, Skeleton, SkeletonSequence
 from kinemimic.sources import load
 from kinemimic.sources.live import ScriptedSource, compose_scene
@@ -359,3 +367,88 @@ def test_the_runtime_imitates_only_the_operator(lifter, kicker) -> None:
     assert pipe.bodies and set(pipe.bodies) == {1}
     assert rt.operator_id is None or rt.operator_id == 1
     assert rt.stats()["operator_events"][0]["body_id"] == 1
+
+
+# ------------------------------------------------------------------------------------------------------------
+# The auto rule: one person leads after settling, several by the raised hand.
+
+SETTLE = OperatorSettings().settle_s
+
+
+def auto() -> OperatorSelector:
+    return OperatorSelector(OperatorSettings(policy="auto"))
+
+
+def test_auto_one_person_leads_after_the_settling_time_without_a_gesture() -> None:
+    sel = auto()
+    ops = run_timeline(sel, T[:90], lambda t: [person(t, 4)])
+    first = T[ops.index(4)]
+    assert first == pytest.approx(SETTLE, abs=1.0 / FPS + 1e-9)
+    assert all(o == 4 for o in ops[ops.index(4) :])
+    assert [(e.kind, e.body_id, e.reason) for e in sel.events] == [("acquired", 4, "alone")]
+
+
+def test_auto_a_detection_gap_does_not_restart_the_settling_but_a_long_absence_does() -> None:
+    sel = auto()
+    # seen 0-0.5 s, missing for 0.3 s (a detector's gap), seen again: settles at 1 s from the start
+    ops = run_timeline(sel, T[:45], lambda t: [] if 0.5 <= t < 0.8 else [person(t, 1)])
+    assert T[ops.index(1)] == pytest.approx(SETTLE, abs=1.0 / FPS + 1e-9)
+    sel = auto()
+    # missing for 0.8 s: the settling time starts again when the person is back
+    ops = run_timeline(sel, T[:90], lambda t: [] if 0.5 <= t < 1.3 else [person(t, 1)])
+    assert T[ops.index(1)] == pytest.approx(1.3 + SETTLE, abs=1.0 / FPS + 1e-9)
+
+
+def test_auto_several_people_need_the_raised_hand() -> None:
+    sel = auto()
+    ops = run_timeline(sel, T[:90], lambda t: [person(t, 1), person(t, 2, x=1.2)])
+    assert all(o is None for o in ops)  # nobody leads while two stand there
+    ops = run_timeline(sel, T[90:150], lambda t: [person(t, 1), person(t, 2, hand_up=True, x=1.2)])
+    assert T[90 + ops.index(2)] == pytest.approx(T[90] + HOLD, abs=1.0 / FPS + 1e-9)
+    assert sel.events[-1].reason == "raised_hand"
+
+
+def test_auto_the_operator_keeps_control_when_someone_else_comes_into_view() -> None:
+    sel = auto()
+    ops = run_timeline(sel, T, lambda t: [person(t, 1)] + ([person(t, 2, x=1.2)] if t >= 2.0 else []))
+    assert all(o == 1 for o in ops[ops.index(1) :])
+
+
+def test_auto_switch_with_one_person_settles_again() -> None:
+    sel = auto()
+    run_timeline(sel, T[:60], lambda t: [person(t, 1)])
+    assert sel.operator_id == 1
+    sel.switch(T[60])
+    ops = run_timeline(sel, T[61:120], lambda t: [person(t, 1)])
+    assert T[61 + ops.index(1)] == pytest.approx(T[61] + SETTLE, abs=1.0 / FPS + 1e-9)
+
+
+def test_operator_time_counts_the_seconds_and_the_changes_of_a_take() -> None:
+    from kinemimic.runtime import operator_time
+
+    history = [(1.0, 3), (4.0, None), (5.0, 7), (6.0, None), (6.5, 7)]
+    took = operator_time(history, 0.0, 10.0)
+    assert took.seconds == pytest.approx(3.0 + 1.0 + 3.5)
+    assert took.changes == 3 and took.ids == (3, 7, 7)
+    took = operator_time(history, 2.0, 5.5)  # a take that starts with an operator in control
+    assert took.seconds == pytest.approx(2.0 + 0.5) and took.changes == 1 and took.ids == (3, 7)
+    assert operator_time([], 0.0, 10.0).seconds == 0.0 and operator_time([], 0.0, 10.0).changes == 0
+    sel = auto()
+    run_timeline(sel, T[:60], lambda t: [person(t, 1)])
+    assert sel.history == [(pytest.approx(SETTLE, abs=0.04), 1)]
+
+
+def test_nobody_leading_holds_the_safe_pose_and_the_stats_say_so() -> None:
+    clock = FakeClock()
+    # two people who never raise a hand, for 4 s
+    frames = [(float(t), [person(float(t), 1), person(float(t), 2, x=1.2)]) for t in T[:120]]
+    pipe = _RecordingPipeline()
+    pipe.robot.standing_q = np.array([0.1, -0.2])
+    sink = ListSink(clock)
+    rt = Runtime(pipe, ScriptedSource(frames, clock), [sink], clock,
+                 settings=RuntimeSettings(operator=OperatorSettings(policy="auto")))  # fmt: skip
+    rt.run(duration_s=4.0)
+    assert not pipe.bodies
+    np.testing.assert_allclose(sink.q, np.broadcast_to([0.1, -0.2], sink.q.shape), atol=1e-12)
+    st = rt.stats()["operator"]
+    assert st == {"seconds": 0.0, "changes": 0, "ids": []}

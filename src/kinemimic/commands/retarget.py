@@ -18,7 +18,10 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         help="a recording to a motion file (.npz, or .csv)",
         description="Retarget a Kinect-style recording onto the robot and write a motion file.",
     )
-    p.add_argument("input", help="recording: MSRC-12 .csv, UTKinect joints_*.txt, MSR Action3D, BVH")
+    p.add_argument(
+        "input",
+        help="recording: MSRC-12 .csv, UTKinect joints_*.txt, MSR Action3D, BVH, or a video (.mp4 .avi .webm .mov)",
+    )
     p.add_argument("-o", "--output", help="motion file to write (.npz; .csv exports CSV) (default: INPUT.npz)")
     p.add_argument("--format", help="input format (default: detected from the content)")
     p.add_argument("--csv", metavar="FILE", help="also export the motion as CSV (degrees)")
@@ -60,6 +63,8 @@ def run(args: argparse.Namespace) -> int:
             n: int(np.sum(res.motion.stability == i)) for i, n in enumerate(("stable", "limit", "corrected"))
         },
     }
+    if seq.source.get("format") == "video":  # through the pose model: its speed and the operator
+        summary["video"] = {k: seq.source[k] for k in ("frames", "pose_fps", "pose_ms", "people", "operator")}
     if args.json:
         emit_json(summary)
     else:
@@ -70,4 +75,10 @@ def run(args: argparse.Namespace) -> int:
             f"  fidelity {f['mean']:.1f} deg mean, {f['p95']:.1f} deg p95; limit hits {res.limit_hits}; "
             f"outliers rejected {res.outliers_rejected}; {res.ms_per_frame:.3f} ms/frame"
         )
+        if "video" in summary:
+            v = summary["video"]
+            print(
+                f"  pose model: {v['frames']} frames at {v['pose_fps']} frames/s ({v['pose_ms']['p50']} ms each); "
+                f"operator for {v['operator']['seconds']} s, ids {v['operator']['ids']}"
+            )
     return 0

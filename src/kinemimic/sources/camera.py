@@ -371,8 +371,8 @@ class BodyTracker:
     """Stable body ids for detections without ids: each detection takes the id of the nearest body of the
     previous frames (HipCenter distance measured across the view with a tenth of the depth difference,
     :func:`_apart_m`; under ``SAME_FRAME_M`` plus ``MAX_SPEED_M_S`` times the time since that body was seen,
-    at most ``max_jump_m``; seen within ``max_age_s``), greedily by distance; the rest get new ids (1, 2, ...). :meth:`unique` drops a second detection of one person (MediaPipe sometimes reports a body
-    twice)."""
+    at most ``max_jump_m``; seen within ``max_age_s``), greedily by distance; the rest get new ids (1, 2,
+    ...). :meth:`unique` drops a second detection of one person (MediaPipe sometimes reports a body twice)."""
 
     def __init__(self, max_jump_m: float = 0.6, max_age_s: float = 1.0, same_person_m: float = 0.2) -> None:
         self.max_jump_m = float(max_jump_m)
