@@ -52,6 +52,7 @@ from kinemimic.sources.live import DEFAULT_QUEUE_FRAMES, Clock, ThreadedSource
 
 __all__ = [
     "DEFAULT_FOV_DEG",
+    "DEFAULT_MAX_SIDE",
     "ENV_MODEL",
     "MODEL_URL",
     "BodyTracker",
@@ -75,6 +76,8 @@ MODEL_URL = (
 )
 MODEL_FILENAME = "pose_landmarker_full.task"
 ENV_MODEL = "KINEMIMIC_POSE_MODEL"
+#: Video frames larger than this (px, longer side) are scaled down before the pose model (it sees 256 px).
+DEFAULT_MAX_SIDE = 960
 #: Assumed horizontal field of view of a camera (deg) when placing bodies in depth.
 DEFAULT_FOV_DEG = 60.0
 TRACKED_VISIBILITY = 0.5
@@ -583,7 +586,7 @@ class VideoSource(_PoseSource):
         loop: bool = False,
         realtime: bool = True,
         fov_deg: float = DEFAULT_FOV_DEG,
-        max_side: int | None = None,
+        max_side: int | None = DEFAULT_MAX_SIDE,
         clock: Clock | None = None,
         queue_frames: int = DEFAULT_QUEUE_FRAMES,
     ) -> None:

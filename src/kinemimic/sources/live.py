@@ -553,7 +553,7 @@ def parse_source(spec: str, *, clock: Clock | None = None) -> LiveSource:
             loop=_bool(spec, "loop", opt.get("loop", "0")),
             realtime=_bool(spec, "realtime", opt.get("realtime", "1")),
             fov_deg=fov,
-            max_side=max_side,
+            max_side=camera.DEFAULT_MAX_SIDE if max_side is None else max_side,
             clock=clock,
         )
     try:

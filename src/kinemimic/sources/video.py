@@ -23,12 +23,11 @@ import numpy as np
 
 from kinemimic.errors import ConfigError, InputFormatError, MissingExtraError
 from kinemimic.skeleton import N_JOINTS, NOT_TRACKED, SkeletonSequence
+from kinemimic.sources.camera import DEFAULT_MAX_SIDE
 
 __all__ = ["DEFAULT_MAX_SIDE", "VIDEO_SUFFIXES", "is_video", "read_video"]
 
 VIDEO_SUFFIXES = (".mp4", ".avi", ".webm", ".mov", ".mkv", ".m4v")
-#: Frames larger than this (px, longer side) are scaled down before the pose model (it sees 256 px).
-DEFAULT_MAX_SIDE = 960
 
 
 def _summary_ms(values_s: list[float]) -> dict[str, Any]:
