@@ -75,7 +75,7 @@ def test_a_take_with_nobody_warns_holds_the_safe_pose_and_fails_unless_allowed(
     video = tmp_path / "empty.avi"
     rng = np.random.default_rng(0)
     room = (rng.random((240, 320, 3)) * 60 + 100).astype(np.uint8)  # a textured wall, nobody in view
-    if not _write(video, [room] * 40, 20.0, "MJPG"):
+    if not _write(video, [room] * 25, 20.0, "MJPG"):
         pytest.skip("OpenCV cannot write an MJPG video here")
     monkeypatch.setenv("KINEMIMIC_POSE_MODEL", str(model))
     out = tmp_path / "take.npz"

@@ -599,9 +599,7 @@ class VideoSource(_PoseSource):
         if not self._cap.isOpened():
             raise InputFormatError(self.path, None, "cannot open as a video")
         try:
-            self.estimator = PoseEstimator(
-                model, mode="video", num_poses=num_poses, fov_deg=fov_deg, max_side=max_side
-            )
+            self.estimator = PoseEstimator(model, mode="video", num_poses=num_poses, fov_deg=fov_deg, max_side=max_side)
         except BaseException:
             self._cap.release()
             raise
@@ -671,9 +669,7 @@ class CameraSource(_PoseSource):
         if not self._cap.isOpened():
             raise ConfigError(f"camera:{index}: cannot open camera {index}")
         try:
-            self.estimator = PoseEstimator(
-                model, mode="video", num_poses=num_poses, fov_deg=fov_deg, max_side=max_side
-            )
+            self.estimator = PoseEstimator(model, mode="video", num_poses=num_poses, fov_deg=fov_deg, max_side=max_side)
         except BaseException:
             self._cap.release()
             raise
