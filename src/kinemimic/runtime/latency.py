@@ -1,12 +1,13 @@
 """Camera-to-wire latency: from the instant a camera frame was captured to the command it drove on the wire.
 
-A camera or video source stamps each frame with its capture time (``t_arrival`` is the capture time; its
-``stats()`` say ``"capture_time": True`` and give ``pose_ms``, the pose model's time per frame), so the sinks'
-write logs measure capture to bytes written: the pose stage, the wait for a tick, the pipeline and the write.
-The moving-average filter adds a delay of its own that no timestamp shows: a mean of the last ``W`` samples
-lags the signal by ``(W - 1) / 2`` samples (its group delay), at the rate the pipeline is stepped (one step
-per fresh skeleton). :func:`camera_latency` adds that delay, for the arms (the shortest window) and the legs
-(``kinemimic.filters.FilterSettings``), to the measured latencies.
+A camera or video source stamps each frame with its capture time (``SourceFrame.t_capture``; its ``stats()``
+say ``"capture_time": True`` and give ``pose_ms``, the pose model's time per frame), and the runtime hands the
+sinks that time as the command's origin, so their write logs measure capture to bytes written: the pose
+stage, the wait for a tick, the pipeline and the write. The moving-average filter adds a delay of its own
+that no timestamp shows: a mean of the last ``W`` samples lags the signal by ``(W - 1) / 2`` samples (its
+group delay), at the rate the pipeline is stepped (one step per fresh skeleton). :func:`camera_latency` adds
+that delay, for the arms (the shortest window) and the legs (``kinemimic.filters.FilterSettings``), to the
+measured latencies.
 """
 
 from __future__ import annotations

@@ -75,9 +75,9 @@ SKELETON_MODES = ("hold", "interpolate")
 @runtime_checkable
 class Sink(Protocol):
     """Where commands go. ``send`` must not block (a sink that does I/O hands the command to its own thread);
-    ``t_arrival`` is the arrival time (s, runtime clock) of the skeleton that produced ``cmd``, None for a
-    command no fresh skeleton drove. A sink may expose ``write_log`` (:class:`WriteLog`) to report when bytes
-    were written."""
+    ``t_arrival`` is the arrival time (s, runtime clock) of the skeleton that produced ``cmd`` (its capture
+    time when the source gives one: a camera), None for a command no fresh skeleton drove. A sink may expose
+    ``write_log`` (:class:`WriteLog`) to report when bytes were written."""
 
     def send(self, cmd: JointCommand, t_arrival: float | None) -> None: ...
 
@@ -363,6 +363,7 @@ class Runtime:
         self._last_fed_t: float | None = None
         self._last_frame_arrival: float | None = None
         self._t_step: float | None = None
+        self._origin: float | None = None
         self._step_intervals: deque[float] = deque(maxlen=1000)
         self._duration_s: float | None = None
         self._t0 = 0.0
@@ -549,6 +550,9 @@ class Runtime:
                 self._reset_pending = True
                 self._blend_pending = True
             self._hist.append((op, frame.t_arrival))
+            # the latency's origin: the frame's capture time when the source knows it, else its arrival
+            t_capture = getattr(frame, "t_capture", None)
+            self._origin = frame.t_arrival if t_capture is None else t_capture
             self.watchdog.feed(frame.t_arrival)
             self.counters["operator_frames"] += 1
             fresh = True
@@ -628,9 +632,9 @@ class Runtime:
             if self._blend.finished:
                 self._blend = None
             self._from_pipeline = False
-            return dataclasses.replace(cmd, t=now, q=q), (arrival if fresh else None)
+            return dataclasses.replace(cmd, t=now, q=q), (self._origin if fresh else None)
         self._from_pipeline = True
-        return dataclasses.replace(cmd, t=now), (arrival if fresh else None)
+        return dataclasses.replace(cmd, t=now), (self._origin if fresh else None)
 
     def _own(self, now: float, q: FloatArray) -> JointCommand:
         self._from_pipeline = False

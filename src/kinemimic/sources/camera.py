@@ -545,7 +545,8 @@ def _summary_ms(values_s: Any) -> dict[str, Any]:
 
 class _PoseSource(ThreadedSource):
     """A source whose frames go through the pose model: it times the pose stage (colour conversion, scaling
-    and inference) per frame, and stamps each frame with its capture time (``t_arrival``)."""
+    and inference) per frame, and stamps each frame with its capture time (``t_capture``) beside its arrival
+    (``t_arrival``, when the pose model is done with it)."""
 
     def __init__(self, clock: Clock | None, queue_frames: int) -> None:
         super().__init__(clock, queue_frames)
@@ -570,7 +571,7 @@ class VideoSource(_PoseSource):
 
     With ``realtime`` (default) frames are published at the video's own pace (frames that inference could not
     keep up with are skipped); without it every frame is processed as fast as possible. ``loop`` starts over
-    at the end. Skeleton ``t`` is the frame's time in the video (s, increasing across loops); ``t_arrival``
+    at the end. Skeleton ``t`` is the frame's time in the video (s, increasing across loops); ``t_capture``
     the frame's capture time on the clock: when it is due at the video's pace (``realtime``), else when it
     was read. ``max_side`` px scales larger frames down before the pose model.
     """
@@ -637,7 +638,7 @@ class VideoSource(_PoseSource):
             self.frames_read += 1
             t = i * dt
             i += 1
-            self._publish(self._pose(bgr, t), t_capture)
+            self._publish(self._pose(bgr, t), None, t_capture)
 
     def _release(self) -> None:
         self._cap.release()
@@ -646,8 +647,8 @@ class VideoSource(_PoseSource):
 
 class CameraSource(_PoseSource):
     """``camera:INDEX``: the people in front of a camera (OpenCV capture, MediaPipe video mode), frames
-    stamped with their capture time (when the capture returned them). ``size`` (width, height) px asks the
-    camera for a resolution. Skeleton ``t`` is the capture time (s, on the source's clock)."""
+    stamped with their capture time (``t_capture``: when the capture returned them). ``size`` (width,
+    height) px asks the camera for a resolution. Skeleton ``t`` is the capture time (s, on the source's clock)."""
 
     name = "camera"
 
@@ -691,7 +692,7 @@ class CameraSource(_PoseSource):
                 self._stop.wait(0.02)
                 continue
             failures = 0
-            self._publish(self._pose(bgr, t), t)
+            self._publish(self._pose(bgr, t), None, t)
 
     def _release(self) -> None:
         self._cap.release()

@@ -76,11 +76,13 @@ DEFAULT_QUEUE_FRAMES = 8
 @dataclass(frozen=True)
 class SourceFrame:
     """The bodies of one sensor frame: ``bodies`` (each a :class:`Skeleton` with its ``body_id``; possibly
-    none), ``t_arrival`` s on the source's clock, ``index`` the frame's number in this source (0, 1, ...)."""
+    none), ``t_arrival`` s on the source's clock, ``index`` the frame's number in this source (0, 1, ...);
+    ``t_capture`` s when the camera captured the frame, for sources that know it (None otherwise)."""
 
     bodies: tuple[Skeleton, ...]
     t_arrival: float
     index: int
+    t_capture: float | None = None
 
 
 @runtime_checkable
@@ -211,8 +213,11 @@ class ThreadedSource:
     def _release(self) -> None:
         """Free resources (sockets, models) after the thread ended; called by :meth:`close`."""
 
-    def _publish(self, bodies: Iterable[Skeleton], t_arrival: float | None = None) -> SourceFrame:
-        frame = SourceFrame(tuple(bodies), self.clock.now() if t_arrival is None else float(t_arrival), self._index)
+    def _publish(
+        self, bodies: Iterable[Skeleton], t_arrival: float | None = None, t_capture: float | None = None
+    ) -> SourceFrame:
+        t = self.clock.now() if t_arrival is None else float(t_arrival)
+        frame = SourceFrame(tuple(bodies), t, self._index, None if t_capture is None else float(t_capture))
         self._index += 1
         self._frames.put(frame)
         return frame
