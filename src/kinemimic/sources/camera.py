@@ -35,6 +35,7 @@ import math
 import os
 import sys
 import tempfile
+import threading
 import time
 import urllib.request
 from collections import deque
@@ -569,8 +570,9 @@ class _PoseSource(ThreadedSource):
 class VideoSource(_PoseSource):
     """``video:PATH``: the people in a video file, frame by frame (MediaPipe video mode).
 
-    With ``realtime`` (default) frames are published at the video's own pace (frames that inference could not
-    keep up with are skipped); without it every frame is processed as fast as possible. ``loop`` starts over
+    With ``realtime`` (default) the frames are decoded at the video's own pace, as a camera delivers them, and
+    the pose model takes the newest whenever it is free (frames it could not keep up with are skipped,
+    ``frames_skipped``); without it every frame is processed as fast as possible. ``loop`` starts over
     at the end. Skeleton ``t`` is the frame's time in the video (s, increasing across loops); ``t_capture``
     the frame's capture time on the clock: when it is due at the video's pace (``realtime``), else when it
     was read. ``max_side`` px scales larger frames down before the pose model.
@@ -610,37 +612,80 @@ class VideoSource(_PoseSource):
         self.realtime = bool(realtime)
         self.frames_read = 0
         self.frames_skipped = 0
+        self._cond = threading.Condition()
+        self._slot: tuple[Any, float, float] | None = None
+        self._decoded_all = False
+        self._decode_error: Exception | None = None
+        self._decoder: threading.Thread | None = None
 
     def _produce(self) -> None:
-        cv2 = self._cv2
-        dt = 1.0 / self.fps
-        t_start = self.clock.now()
+        if self.realtime:
+            self._produce_paced()
+            return
         i = 0  # frame number over all loops
         while not self.stopping:
-            if self.realtime:
-                if not self._wait_until(t_start + i * dt):
-                    return
-                behind = int((self.clock.now() - t_start) / dt) - i
-                for _ in range(max(behind, 0)):  # too slow: skip frames without decoding them
-                    if not self._cap.grab():
-                        break
-                    i += 1
-                    self.frames_skipped += 1
-                t_capture = t_start + i * dt
-            else:
-                t_capture = self.clock.now()
+            t_capture = self.clock.now()
             ok, bgr = self._cap.read()
             if not ok:
                 if self.loop and self.frames_read > 0:
-                    self._cap.set(cv2.CAP_PROP_POS_FRAMES, 0)
+                    self._cap.set(self._cv2.CAP_PROP_POS_FRAMES, 0)
                     continue
                 return
             self.frames_read += 1
-            t = i * dt
+            t = i / self.fps
             i += 1
             self._publish(self._pose(bgr, t), None, t_capture)
 
+    def _produce_paced(self) -> None:
+        """As a camera: a decoder thread reads the frames at the video's pace into a one-frame latest-wins slot
+        (each due instant is the frame's capture time); this thread poses the newest frame whenever it is
+        free, so a slow pose model skips frames instead of falling behind."""
+        self._decoder = threading.Thread(target=self._decode_paced, name="kinemimic-video-decode", daemon=True)
+        self._decoder.start()
+        while not self.stopping:
+            with self._cond:
+                while self._slot is None and not self._decoded_all and not self.stopping:
+                    self._cond.wait(0.05)
+                item, self._slot = self._slot, None
+            if item is None:
+                if self._decode_error is not None:
+                    raise self._decode_error
+                return
+            bgr, t, t_capture = item
+            self.frames_read += 1
+            self._publish(self._pose(bgr, t), None, t_capture)
+
+    def _decode_paced(self) -> None:
+        dt = 1.0 / self.fps
+        t_start = self.clock.now()
+        i = read = 0  # frame number over all loops; frames decoded
+        try:
+            while not self.stopping:
+                if not self._wait_until(t_start + i * dt):
+                    return
+                ok, bgr = self._cap.read()
+                if not ok:
+                    if self.loop and read > 0:
+                        self._cap.set(self._cv2.CAP_PROP_POS_FRAMES, 0)
+                        continue
+                    return
+                read += 1
+                with self._cond:
+                    if self._slot is not None:
+                        self.frames_skipped += 1
+                    self._slot = (bgr, i * dt, t_start + i * dt)
+                    self._cond.notify()
+                i += 1
+        except Exception as exc:  # the pose thread re-raises it: the source fails visibly
+            self._decode_error = exc
+        finally:
+            with self._cond:
+                self._decoded_all = True
+                self._cond.notify()
+
     def _release(self) -> None:
+        if self._decoder is not None:
+            self._decoder.join(2.0)
         self._cap.release()
         self.estimator.close()
 
