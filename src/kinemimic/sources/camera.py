@@ -663,6 +663,12 @@ class VideoSource(_PoseSource):
             while not self.stopping:
                 if not self._wait_until(t_start + i * dt):
                     return
+                behind = int((self.clock.now() - t_start) / dt) - i
+                for _ in range(max(behind, 0)):  # decoding fell behind the video's pace: skip, as a camera drops
+                    if not self._cap.grab():
+                        break
+                    i += 1
+                    self.frames_skipped += 1
                 ok, bgr = self._cap.read()
                 if not ok:
                     if self.loop and read > 0:
