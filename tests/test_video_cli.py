@@ -97,3 +97,26 @@ def test_a_take_with_nobody_warns_holds_the_safe_pose_and_fails_unless_allowed(
     m = Motion.load(out)
     standing = RobotModel.load("mbot").standing_q
     np.testing.assert_allclose(m.q, np.broadcast_to(standing, m.q.shape), atol=1e-9)  # the safe pose throughout
+
+
+def test_run_live_from_a_video_reports_the_pose_stage_and_camera_to_wire_latency(
+    clip, model: Path, tmp_path: Path, capsys, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    video = tmp_path / "clip.avi"
+    if not _write(video, clip, 30.0, "MJPG"):
+        pytest.skip("OpenCV cannot write an MJPG video here")
+    monkeypatch.setenv("KINEMIMIC_POSE_MODEL", str(model))
+    stats = tmp_path / "stats.json"
+    args = ["run", "--source", f"video:{video}?loop=1", "--sink", "null", "--duration", "3", "--stats-json", str(stats)]
+    assert main(args) == 0
+    err = capsys.readouterr().err
+    assert "operator: waiting" in err and "operator: person" in err
+    s = json.loads(stats.read_text())
+    assert s["pose_ms"]["n"] >= 2 and s["pose_ms"]["p50"] > 0
+    c = s["camera_to_wire_ms"]
+    assert c["capture_to_wire"]["n"] >= 1
+    # the filter's delay comes on top of capture to wire
+    assert c["capture_to_wire"]["p50"] > 0
+    assert c["p50"] == pytest.approx(c["capture_to_wire"]["p50"] + c["filter_delay"]["arms"], abs=0.02)
+    assert s["operator_s"] > 0 and s["operator_changes"] == 1
+    assert s["runtime"]["source"]["capture_time"] is True
