@@ -22,7 +22,14 @@ recording that never does).
 
 from kinemimic.runtime.commands import COMMANDS, KEY_BINDINGS, ControlState, KeyboardCommands, apply_command
 from kinemimic.runtime.loop import RunResult, Runtime, RuntimeSettings
-from kinemimic.runtime.operator import OperatorSelector, OperatorSettings, hand_raised
+from kinemimic.runtime.operator import (
+    OperatorEvent,
+    OperatorSelector,
+    OperatorSettings,
+    OperatorTime,
+    hand_raised,
+    operator_time,
+)
 from kinemimic.runtime.stats import LoopStats
 from kinemimic.runtime.watchdog import Blend, Ramp, Watchdog, WatchdogState
 from kinemimic.sinks.base import ListSink, NullSink, Sink, ThreadedSink, Writer
@@ -40,8 +47,10 @@ __all__ = [
     "LoopStats",
     "MonotonicClock",
     "NullSink",
+    "OperatorEvent",
     "OperatorSelector",
     "OperatorSettings",
+    "OperatorTime",
     "Ramp",
     "RunResult",
     "Runtime",
@@ -54,5 +63,6 @@ __all__ = [
     "Writer",
     "apply_command",
     "hand_raised",
+    "operator_time",
     "summary_ms",
 ]

@@ -12,8 +12,8 @@ missed and skipped, with the loop waiting for the next deadline (no catching up)
 3. decides the command: imitation (``pipeline.step`` on the latest skeleton, or on the last two blended by
    time with ``skeleton="interpolate"``; ``pipeline.hold`` between frames with ``skeleton="hold"``, which uses
    each 25 Hz frame twice as the paper does), a hold (stopped, or no skeleton for 0.5 s), a cosine ramp to the
-   robot's safe standing pose (no skeleton for 2 s; ``off``; Ctrl-C; the end of a run), or a smooth blend back
-   into imitation (after any of these, an operator change or a mode change);
+   robot's safe standing pose (nobody is the operator; no skeleton for 2 s; ``off``; Ctrl-C; the end of a
+   run), or a smooth blend back into imitation (after any of these, an operator change or a mode change);
 4. hands the command to every sink. Sinks never block the loop: the one that writes to hardware does so in its
    own thread (:class:`~kinemimic.sinks.ThreadedSink`) and records when the bytes were written, for the latency
    statistics.
@@ -42,7 +42,8 @@ from numpy.typing import NDArray
 from kinemimic.errors import ConfigError, KinemimicError
 from kinemimic.motion import JointCommand
 from kinemimic.runtime.commands import ControlState, apply_command, put_command
-from kinemimic.runtime.operator import OperatorSelector, OperatorSettings
+from kinemimic.runtime.latency import camera_latency
+from kinemimic.runtime.operator import OperatorSelector, OperatorSettings, operator_time
 from kinemimic.runtime.stats import LoopStats
 from kinemimic.runtime.watchdog import Blend, Ramp, Watchdog, WatchdogState, limit_step
 from kinemimic.sinks.base import Sink
@@ -207,6 +208,9 @@ class Runtime:
         self._op_id: int | None = None
         self._last_fed_t: float | None = None
         self._last_frame_arrival: float | None = None
+        self._t_step: float | None = None
+        self._origin: float | None = None
+        self._step_intervals: deque[float] = deque(maxlen=1000)
         self._duration_s: float | None = None
         self._t0 = 0.0
         self._t_last_tick = 0.0
@@ -392,6 +396,9 @@ class Runtime:
                 self._reset_pending = True
                 self._blend_pending = True
             self._hist.append((op, frame.t_arrival))
+            # the latency's origin: the frame's capture time when the source knows it, else its arrival
+            t_capture = getattr(frame, "t_capture", None)
+            self._origin = frame.t_arrival if t_capture is None else t_capture
             self.watchdog.feed(frame.t_arrival)
             self.counters["operator_frames"] += 1
             fresh = True
@@ -426,7 +433,7 @@ class Runtime:
         wd = self.watchdog.state(now)
         if wd is WatchdogState.OK and self._hist:
             return self._imitate(now, fresh)
-        if wd is WatchdogState.SAFE:
+        if wd is WatchdogState.SAFE or self.operator.operator_id is None:  # nobody leads: the safe pose
             self._blend_pending = True
             self._reset_pending = True
             if self._safe_ramp is None:
@@ -454,6 +461,9 @@ class Runtime:
         if step:
             cmd = self.pipeline.step(skeleton)
             self._last_fed_t = skeleton.t
+            if self._t_step is not None:
+                self._step_intervals.append(now - self._t_step)
+            self._t_step = now
         else:
             cmd = self.pipeline.hold(now)
         if not np.all(np.isfinite(cmd.q)) or cmd.q.shape != self._q_out.shape:
@@ -468,9 +478,9 @@ class Runtime:
             if self._blend.finished:
                 self._blend = None
             self._from_pipeline = False
-            return dataclasses.replace(cmd, t=now, q=q), (arrival if fresh else None)
+            return dataclasses.replace(cmd, t=now, q=q), (self._origin if fresh else None)
         self._from_pipeline = True
-        return dataclasses.replace(cmd, t=now), (arrival if fresh else None)
+        return dataclasses.replace(cmd, t=now), (self._origin if fresh else None)
 
     def _own(self, now: float, q: FloatArray) -> JointCommand:
         self._from_pipeline = False
@@ -512,7 +522,10 @@ class Runtime:
     def stats(self) -> dict[str, Any]:
         """Statistics of the run so far (all times in ms): ticks, missed ticks, period, jitter, compute time
         and the latency from skeleton arrival to bytes written (p50/p99/max over every sink with a
-        ``write_log``), plus the source's counters, commands and the end reason. Ready for ``json.dump``."""
+        ``write_log``), plus the source's counters, commands and the end reason; ``operator``: the seconds
+        with an operator, the changes of operator and their ids; from a camera or video source also
+        ``pose_ms`` and ``camera_to_wire_ms`` (:func:`kinemimic.runtime.latency.camera_latency`). Ready for
+        ``json.dump``."""
         out: dict[str, Any] = {"rate_hz": self.settings.rate_hz}
         out.update(self.loop_stats.as_dict())
         latencies: list[float] = []
@@ -542,6 +555,9 @@ class Runtime:
         out["bad_pipeline_output"] = self.counters["bad_pipeline_output"]
         out["velocity_clamped"] = self.counters["velocity_clamped"]
         out["operator_events"] = [dataclasses.asdict(e) for e in self.operator.events]
+        took = operator_time(self.operator.history, self._t0, self._t_last_tick)
+        out["operator"] = {"seconds": round(took.seconds, 3), "changes": took.changes, "ids": list(took.ids)}
+        out.update(camera_latency(out["source"], latencies, self.pipeline, self._step_intervals))
         out["end_reason"] = self._end_reason
         out["realtime"] = self.realtime
         return out

@@ -29,9 +29,9 @@ FloatArray = NDArray[np.float64]
 @runtime_checkable
 class Sink(Protocol):
     """Where commands go. ``send`` must not block (a sink that does I/O hands the command to its own thread);
-    ``t_arrival`` is the arrival time (s, runtime clock) of the skeleton that produced ``cmd``, None for a
-    command no fresh skeleton drove. A sink may expose ``write_log`` (:class:`WriteLog`) to report when bytes
-    were written."""
+    ``t_arrival`` is the arrival time (s, runtime clock) of the skeleton that produced ``cmd`` (its capture
+    time when the source gives one: a camera), None for a command no fresh skeleton drove. A sink may expose
+    ``write_log`` (:class:`WriteLog`) to report when bytes were written."""
 
     def send(self, cmd: JointCommand, t_arrival: float | None) -> None: ...
 
