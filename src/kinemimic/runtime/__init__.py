@@ -22,7 +22,10 @@ recording that never does).
 
 from kinemimic.runtime.commands import COMMANDS, KEY_BINDINGS, ControlState, KeyboardCommands, apply_command
 from kinemimic.runtime.loop import RunResult, Runtime, RuntimeSettings
-from kinemimic.runtime.operator import (
+from kinemimic.runtime.stats import LoopStats
+from kinemimic.runtime.watchdog import Blend, Ramp, Watchdog, WatchdogState
+from kinemimic.sinks.base import ListSink, NullSink, Sink, ThreadedSink, Writer
+from kinemimic.sources.operator import (
     OperatorEvent,
     OperatorSelector,
     OperatorSettings,
@@ -30,9 +33,6 @@ from kinemimic.runtime.operator import (
     hand_raised,
     operator_time,
 )
-from kinemimic.runtime.stats import LoopStats
-from kinemimic.runtime.watchdog import Blend, Ramp, Watchdog, WatchdogState
-from kinemimic.sinks.base import ListSink, NullSink, Sink, ThreadedSink, Writer
 from kinemimic.timing import Clock, FakeClock, MonotonicClock, WriteLog, summary_ms
 
 __all__ = [

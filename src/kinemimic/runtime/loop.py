@@ -43,11 +43,11 @@ from kinemimic.errors import ConfigError, KinemimicError
 from kinemimic.motion import JointCommand
 from kinemimic.runtime.commands import ControlState, apply_command, put_command
 from kinemimic.runtime.latency import camera_latency
-from kinemimic.runtime.operator import OperatorSelector, OperatorSettings, operator_time
 from kinemimic.runtime.stats import LoopStats
 from kinemimic.runtime.watchdog import Blend, Ramp, Watchdog, WatchdogState, limit_step
 from kinemimic.sinks.base import Sink
 from kinemimic.skeleton import Skeleton
+from kinemimic.sources.operator import OperatorSelector, OperatorSettings, operator_time
 from kinemimic.timing import Clock, MonotonicClock, WriteLog, run_on_deadlines, summary_ms
 
 if TYPE_CHECKING:

@@ -2,7 +2,7 @@
 
 :func:`read_video` reads ``.mp4``, ``.avi``, ``.webm``, ``.mov``, ``.mkv`` and ``.m4v`` files with OpenCV,
 runs MediaPipe pose on every frame (no real-time pacing: as fast as the model allows), chooses the operator
-among the people seen with the live loop's rule (:class:`kinemimic.runtime.operator.OperatorSelector`,
+among the people seen with the live loop's rule (:class:`kinemimic.sources.operator.OperatorSelector`,
 ``policy="auto"`` by default: a person alone in view takes control after a short settling time, of several
 the one who raises a hand), and returns the operator's skeleton per frame as a
 :class:`~kinemimic.skeleton.SkeletonSequence` (frames without an operator are not tracked). Its ``source``
@@ -63,14 +63,14 @@ def read_video(
     """The operator's skeletons in the video ``path``, one per frame processed (see the module docstring).
 
     ``model`` the pose model (:func:`kinemimic.sources.camera.resolve_model`), ``num_poses`` people at most,
-    ``operator`` :class:`~kinemimic.runtime.operator.OperatorSettings` (default ``policy="auto"``); ``every``
+    ``operator`` :class:`~kinemimic.sources.operator.OperatorSettings` (default ``policy="auto"``); ``every``
     processes every n-th frame only and ``end_s`` stops at that time in the video (both for quick looks:
     the defaults process the whole file); ``keep_bodies`` keeps everyone seen in ``source["bodies"]`` (a
     tuple of skeletons per frame, with their ids). InputFormatError when the file cannot be read as a video or has no
     frames; when nobody ever becomes the operator the sequence has no tracked frame.
     """
-    from kinemimic.runtime.operator import OperatorSelector, OperatorSettings, operator_time
     from kinemimic.sources import camera
+    from kinemimic.sources.operator import OperatorSelector, OperatorSettings, operator_time
 
     if every < 1:
         raise ConfigError(f"every={every}: must be at least 1")
