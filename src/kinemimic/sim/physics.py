@@ -11,6 +11,7 @@ corners within a few millimetres of the floor (steadier than contact points, whi
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -30,14 +31,13 @@ NEAR_FLOOR_M = 0.004
 
 
 def _hull(points: FloatArray) -> FloatArray:
-    """Convex hull (k, 2) counter-clockwise of 2-D points (monotone chain)."""
-    pts = np.unique(np.round(points, 9), axis=0)
+    """Convex hull (k, 2) counter-clockwise of 2-D points (monotone chain; plain floats: a few points a tick)."""
+    pts = sorted({(round(x, 9), round(y, 9)) for x, y in np.asarray(points, dtype=np.float64)[:, :2].tolist()})
     if len(pts) <= 2:
-        return pts
-    pts = pts[np.lexsort((pts[:, 1], pts[:, 0]))]
+        return np.array(pts, dtype=np.float64).reshape(-1, 2)
 
-    def half(seq: FloatArray) -> list[FloatArray]:
-        out: list[FloatArray] = []
+    def half(seq: list[tuple[float, float]]) -> list[tuple[float, float]]:
+        out: list[tuple[float, float]] = []
         for p in seq:
             while len(out) >= 2:
                 a, b = out[-2], out[-1]
@@ -49,7 +49,7 @@ def _hull(points: FloatArray) -> FloatArray:
 
     lower = half(pts)
     upper = half(pts[::-1])
-    return np.array(lower[:-1] + upper[:-1])
+    return np.array(lower[:-1] + upper[:-1], dtype=np.float64)
 
 
 def signed_distance(point: FloatArray, hull: FloatArray) -> float:
@@ -58,17 +58,22 @@ def signed_distance(point: FloatArray, hull: FloatArray) -> float:
         return -np.inf
     if len(hull) == 1:
         return -float(np.linalg.norm(point - hull[0]))
-    a = hull
-    b = np.roll(hull, -1, axis=0)
-    ab = b - a
-    ap = point - a
-    t = np.clip(np.sum(ap * ab, 1) / np.maximum(np.sum(ab * ab, 1), 1e-12), 0, 1)
-    d = np.linalg.norm(ap - t[:, None] * ab, axis=1).min()
-    if len(hull) == 2:
-        return -float(d)
-    cross = ab[:, 0] * ap[:, 1] - ab[:, 1] * ap[:, 0]
-    inside = np.all(cross >= -1e-12)
-    return float(d if inside else -d)
+    px, py = float(point[0]), float(point[1])
+    verts = np.asarray(hull, dtype=np.float64).tolist()
+    k = len(verts)
+    d = math.inf
+    inside = True
+    for i in range(k):  # plain floats: a hull has a few vertices, and this runs every tick
+        ax, ay = verts[i]
+        bx, by = verts[(i + 1) % k]
+        abx, aby, apx, apy = bx - ax, by - ay, px - ax, py - ay
+        t = min(max((apx * abx + apy * aby) / max(abx * abx + aby * aby, 1e-12), 0.0), 1.0)
+        ex, ey = apx - t * abx, apy - t * aby
+        d = min(d, math.sqrt(ex * ex + ey * ey))
+        inside = inside and abx * apy - aby * apx >= -1e-12
+    if k == 2:
+        return -d
+    return d if inside else -d
 
 
 @dataclass
@@ -119,6 +124,8 @@ class Simulation:
         self.seed = seed
         self.substeps = max(1, int(round(CONTROL_DT / self.model.opt.timestep)))
         self._sole_geoms = self._find_sole_geoms()
+        self._sole_geoms_arr = np.asarray(self._sole_geoms, dtype=np.int64)
+        self._corner_signs = np.array([[sx, sy, -1.0] for sx in (-1, 1) for sy in (-1, 1)])
         m = self.model
         foot_bodies = {int(m.geom_bodyid[g]) for g in self._sole_geoms}
         self._floor_geoms = {g for g in range(m.ngeom) if m.geom_bodyid[g] == 0}
@@ -156,14 +163,14 @@ class Simulation:
         self.time = 0.0
 
     def _corners(self) -> FloatArray:
+        """The bottom corners (4 per sole box) in the world frame, (4 k, 3)."""
+        if not self._sole_geoms:
+            return np.zeros((0, 3))
         m, d = self.model, self.data
-        out = []
-        signs = np.array([[sx, sy, -1.0] for sx in (-1, 1) for sy in (-1, 1)])
-        for g in self._sole_geoms:
-            half = m.geom_size[g]
-            local = signs * half
-            out.append(d.geom_xpos[g] + local @ d.geom_xmat[g].reshape(3, 3).T)
-        return np.concatenate(out) if out else np.zeros((0, 3))
+        g = self._sole_geoms_arr
+        local = self._corner_signs[None, :, :] * m.geom_size[g][:, None, :]  # (k, 4, 3)
+        R = d.geom_xmat[g].reshape(-1, 3, 3)
+        return (d.geom_xpos[g][:, None, :] + np.einsum("gcj,gij->gci", local, R)).reshape(-1, 3)
 
     def command(self, q: FloatArray) -> None:
         """Servo targets ``q`` (n,) rad; each servo settles off by its backlash offset."""
