@@ -30,6 +30,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "run",
     "record",
     "play",
+    "edit",
     "virtual_robot",
     "voice",
     "bench",

@@ -235,7 +235,8 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         "the joint and velocity limits (and the calibration, on serial sinks) to "
         "the sinks, from and back to the safe standing pose.",
     )
-    p.add_argument("motion", help="motion file (.npz)")
+    p.add_argument("motion", help="motion file (.npz) or program (.program: clips and pauses of a library)")
+    p.add_argument("--library", metavar="DIR", help="a program's clip library (default: the one it is in)")
     p.add_argument(
         "--sink",
         action="append",
@@ -267,11 +268,17 @@ def run(args: argparse.Namespace) -> int:
         sink_errors,
         stop_on_sigterm,
     )
+    from kinemimic.editing.program import is_program, program_motion
     from kinemimic.robot import RobotModel
     from kinemimic.runtime import KeyboardCommands, MonotonicClock
     from kinemimic.sinks import close_all, sink_report
 
-    motion = Motion.load(args.motion)
+    if is_program(args.motion):
+        motion, notes = program_motion(args.motion, args.library, args.robot)
+        for note in notes:
+            print(f"kinemimic play: {note}", file=sys.stderr)
+    else:
+        motion = Motion.load(args.motion)
     robot = RobotModel.load(args.robot or motion.robot)
     if motion.joint_names != robot.joint_names:
         raise ConfigError(f"--robot {args.robot or motion.robot}: {args.motion} holds joints of {motion.robot!r}")

@@ -30,19 +30,27 @@ def run(args: argparse.Namespace) -> int:
     )
     if motion.joint_names != robot.joint_names:
         raise ConfigError(f"--robot {args.robot}: {args.motion} holds joints of {motion.robot!r}")
+    from kinemimic.sim.self_collision import SelfCollisionDetector, SelfCollisionLog
+
     writer = None
-    callback = None
+    collisions = SelfCollisionDetector(robot)
+    log = SelfCollisionLog()
     if args.video:
         from kinemimic.report import VideoWriter
 
         writer = VideoWriter(args.video, robot)
-        callback = writer.frame
+
+    def callback(sim: object, t: float) -> None:
+        collisions.log_qpos(log, t, sim.data.qpos)  # type: ignore[attr-defined]
+        if writer is not None:
+            writer.frame(sim, t)
+
     try:
         rep = simulate_motion(motion, robot, seed=args.seed, frame_callback=callback)
     finally:
         if writer is not None:
             writer.close()
-    s = rep.summary()
+    s = {**rep.summary(), "self_collisions": log.finish().summary()}
     if args.json:
         emit_json(s)
     else:
@@ -51,6 +59,7 @@ def run(args: argparse.Namespace) -> int:
         print(
             f"{args.motion}: {robot.name} {state} over {s['duration_s']:.1f} s; "
             f"COM margin min {1000 * (m['min'] or 0):.1f} mm, p5 {1000 * (m['p5'] or 0):.1f} mm; "
-            f"foot slip {1000 * s['foot_slip_m']:.1f} mm"
+            f"foot slip {1000 * s['foot_slip_m']:.1f} mm; "
+            f"{s['self_collisions']['count']} self-collision(s)"
         )
     return 0

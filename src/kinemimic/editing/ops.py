@@ -26,6 +26,9 @@ from kinemimic.motion import Motion
 
 FloatArray = NDArray[np.float64]
 
+#: How far :func:`keyframe` may widen its window (times the window asked for) to keep the velocity limits.
+WIDEN_MAX = 4.0
+
 #: Tolerance (s) of time comparisons: a frame at ``t`` within it counts as at ``t``.
 EPS_S = 1e-9
 
@@ -319,9 +322,36 @@ def keyframe(
     groups: Iterable[str] | None = None,
 ) -> Motion:
     """``m`` with the joints of ``pose`` ({joint name: rad}) at exactly those angles at ``t`` s, the change
-    blended in and out smoothly over ``window_s`` s on each side (a raised cosine). A frame is inserted at
-    ``t`` when the motion has none there. With ``robot``, angles outside a joint's limits and joints outside
-    ``groups`` are refused, and the result is kept within the limits."""
+    blended in and out smoothly over ``window_s`` s on each side (a raised cosine: the pose is held, velocity
+    0 relative to the motion, at ``t``). A frame is inserted at ``t`` when the motion has none there.
+
+    With ``robot``: angles outside a joint's limits and joints outside ``groups`` are refused, a joint's
+    window is widened (up to :data:`WIDEN_MAX` times) where the blend would move it faster than its velocity
+    limit or than the motion already does there (:func:`keyframe_windows` gives the windows used; what is
+    still too fast shows in :func:`velocity_limit_hits`), and the result is kept within the position limits."""
+    return _keyframe(m, t, pose, robot, window_s, groups)[0]
+
+
+def keyframe_windows(
+    m: Motion,
+    t: float,
+    pose: Mapping[str, float],
+    robot: Any,
+    window_s: float = 0.5,
+    groups: Iterable[str] | None = None,
+) -> dict[str, float]:
+    """The blend window (s, each side) :func:`keyframe` uses for each joint of ``pose``."""
+    return _keyframe(m, t, pose, robot, window_s, groups)[1]
+
+
+def _keyframe(
+    m: Motion,
+    t: float,
+    pose: Mapping[str, float],
+    robot: Any,
+    window_s: float,
+    groups: Iterable[str] | None,
+) -> tuple[Motion, dict[str, float]]:
     t = _check_time(m, "keyframe time", t)
     window_s = float(window_s)
     if not (np.isfinite(window_s) and window_s > 0):
@@ -369,13 +399,28 @@ def keyframe(
             com=np.insert(m.com, k, com, axis=0),
         )
     q = np.array(base.q, dtype=np.float64)
-    w = _bump((_rel(base) - _rel(base)[k]) / window_s)
+    s = _rel(base)
+    ds = np.diff(s)
+    widest = min(WIDEN_MAX * window_s, max(s[k], s[-1] - s[k], window_s))
+    windows: dict[str, float] = {}
     for j, v in targets.items():
-        q[:, j] += (v - q[k, j]) * w
-        q[k, j] = v  # exactly, not up to rounding
+        d = v - q[k, j]
+        w_j = window_s
+        v_orig = np.abs(np.diff(q[:, j])) / ds if len(s) > 1 else np.zeros(0)
+        while True:
+            col = q[:, j] + d * _bump((s - s[k]) / w_j)
+            if robot is None or len(s) < 2 or w_j >= widest:
+                break
+            allowed = np.maximum(float(robot.max_velocity_rad_s[j]), v_orig) * (1 + 1e-9)
+            if np.all(np.abs(np.diff(col)) / ds <= allowed):
+                break
+            w_j = min(w_j * 1.25, widest)
+        col[k] = v  # exactly, not up to rounding
+        q[:, j] = col
+        windows[m.joint_names[j]] = round(w_j, 4)
     if robot is not None:
         q = np.clip(q, robot.lower_rad, robot.upper_rad)
-    return _replace(base, t=_rel(base), q=q)
+    return _replace(base, t=s, q=q), windows
 
 
 # --------------------------------------------------------------------------------------------------- the limits

@@ -224,3 +224,36 @@ def expand(
             out = ops.concat(out, m, min(blend, m.duration_s))
     assert out is not None
     return out, notes
+
+
+def is_program(path: str | Path) -> bool:
+    """True when ``path`` names a program file (it ends in ``.program``)."""
+    return Path(path).suffix == ".program"
+
+
+def default_library(path: str | Path) -> Path:
+    """The library a program file belongs to: the folder above ``programs/`` when it lies in one, else the
+    program's own folder."""
+    parent = Path(path).resolve().parent
+    return parent.parent if parent.name == "programs" else parent
+
+
+def program_motion(path: str | Path, library: str | Path | None = None, robot: Any = None) -> tuple[Motion, list[str]]:
+    """Load the program at ``path`` and expand it with the clips of ``library`` (default
+    :func:`default_library`) into one motion for ``robot`` (default: the first clip's robot)."""
+    from kinemimic.robot import RobotModel
+
+    prog = load_program(path)
+    root = Path(library) if library is not None else default_library(path)
+    if not (root / "clips").is_dir():
+        raise InputFormatError(path, None, f"no clip library at {root} (give the library folder)")
+    lib = ClipLibrary(root)
+    if robot is None:
+        first = next(s for s in prog.steps if s.clip is not None)
+        try:
+            robot = RobotModel.load(lib.load_motion(str(first.clip)).robot)
+        except (LibraryError, InputFormatError) as exc:
+            raise InputFormatError(path, first.line or None, f"clip {first.clip!r}: {exc}") from None
+    elif isinstance(robot, str):
+        robot = RobotModel.load(robot)
+    return expand(prog, lib, robot, path)

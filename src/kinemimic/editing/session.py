@@ -158,7 +158,11 @@ class EditSession:
             return Change(ops.concat(m, other, p.get("blend_s", 0.0)))
         if op == "keyframe":
             pose = {str(k): float(v) for k, v in dict(p["pose"]).items()}
-            return Change(ops.keyframe(m, p["t"], pose, r, p.get("window_s", 0.5), p.get("groups")))
+            w = float(p.get("window_s", 0.5))
+            windows = ops.keyframe_windows(m, p["t"], pose, r, w, p.get("groups"))
+            wide = [f"{j} {x:.2f} s" for j, x in windows.items() if x > w + 1e-9]
+            notes = (f"keyframe: window widened to keep the velocity limits ({', '.join(wide)})",) if wide else ()
+            return Change(ops.keyframe(m, p["t"], pose, r, w, p.get("groups")), notes)
         if op == "replace":
             other = self._load_asset(p["asset"])
             if other.joint_names != m.joint_names:

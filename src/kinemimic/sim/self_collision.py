@@ -91,6 +91,13 @@ class SelfCollisionDetector:
             else:
                 m.geom_contype[g] = 1
                 m.geom_conaffinity[g] = 1
+        # the bodies' aggregates, which the broad phase reads, as the OR of their geoms'
+        m.body_contype[:] = 0
+        m.body_conaffinity[:] = 0
+        for g in range(m.ngeom):
+            b = m.geom_bodyid[g]
+            m.body_contype[b] |= m.geom_contype[g]
+            m.body_conaffinity[b] |= m.geom_conaffinity[g]
         m.opt.disableflags &= ~int(mujoco.mjtDisableBit.mjDSBL_FILTERPARENT)
         self.model = m
         self.data = mujoco.MjData(m)
