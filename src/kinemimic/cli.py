@@ -34,6 +34,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "virtual_robot",
     "voice",
     "bench",
+    "studio",
 )
 
 BAD_INPUT = (InputFormatError, ConfigError, MissingExtraError, RobotProfileError)

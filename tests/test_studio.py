@@ -1,0 +1,213 @@
+"""The motion studio in a real headless Chromium (Playwright driving the system chromium, WebGL by swiftshader).
+
+One studio (in-process, a free 127.0.0.1 port, a temporary library) and one page serve the tests in order:
+the page loads and its 3D canvas shows the robot; a take recorded from an MSRC-12 file becomes a clip; a trim
+on the timeline shortens it; the check marks the fall of a motion made to fall. Screenshots go to the test's
+temporary folder as artefacts.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("viser")
+playwright_api = pytest.importorskip("playwright.sync_api")
+
+from kinemimic.motion import Motion  # noqa: E402
+from kinemimic.robot import RobotModel  # noqa: E402
+
+CHROMIUM = "/usr/bin/chromium"
+ARGS = [
+    "--headless=new",
+    "--no-sandbox",
+    "--use-angle=swiftshader",
+    "--enable-unsafe-swiftshader",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--no-first-run",
+]
+VIEWPORT = {"width": 800, "height": 500}
+#: Generous: WebGL under swiftshader on a busy 2-core machine draws a frame in seconds.
+SLOW_MS = 120_000
+
+pytestmark = [
+    pytest.mark.slow,
+    pytest.mark.skipif(not os.path.exists(CHROMIUM), reason="no system chromium at /usr/bin/chromium"),
+]
+
+
+@pytest.fixture(scope="module")
+def artefacts(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    d = tmp_path_factory.mktemp("studio-screens")
+    print(f"studio screenshots: {d}")
+    return d
+
+
+@pytest.fixture(scope="module")
+def msrc12_csv(shared: Path) -> Path:
+    path = shared / "data" / "msrc12" / "P1_2_3_p08.csv"
+    if not path.is_file():
+        pytest.skip(f"{path.name} not in the shared data")
+    return path
+
+
+@pytest.fixture(scope="module")
+def robot() -> RobotModel:
+    return RobotModel.load("mbot")
+
+
+@pytest.fixture(scope="module")
+def studio(robot: RobotModel, tmp_path_factory: pytest.TempPathFactory):  # type: ignore[no-untyped-def]
+    from kinemimic.studio.app import Studio
+
+    lib = tmp_path_factory.mktemp("library")
+    s = Studio(robot, lib, port=0, sink="null")
+    yield s
+    s.close()
+
+
+@pytest.fixture(scope="module")
+def page(studio):  # type: ignore[no-untyped-def]
+    with playwright_api.sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, args=ARGS)
+        pg = browser.new_page(viewport=VIEWPORT, device_scale_factor=1)
+        pg.set_default_timeout(SLOW_MS)
+        pg.goto(studio.url)
+        pg.get_by_role("button", name="Start live", exact=True).wait_for()
+        yield pg
+        browser.close()
+
+
+def _wait(cond, timeout_s: float = 60.0, what: str = "") -> None:  # type: ignore[no-untyped-def]
+    t_end = time.monotonic() + timeout_s
+    while time.monotonic() < t_end:
+        if cond():
+            return
+        time.sleep(0.2)
+    raise AssertionError(f"timed out waiting for {what}")
+
+
+def _canvas_rgb(page, path: Path) -> np.ndarray:  # type: ignore[no-untyped-def]
+    from PIL import Image
+
+    page.locator("canvas").first.screenshot(path=str(path), timeout=SLOW_MS)
+    return np.asarray(Image.open(path).convert("RGB")).astype(np.int16)
+
+
+def _text_field(page, label: str):  # type: ignore[no-untyped-def]
+    """The input beside a viser GUI label."""
+    return page.locator(f"xpath=//*[normalize-space(text())='{label}']/following::input[1]").first
+
+
+def test_page_loads_and_canvas_shows_the_robot(page, studio, artefacts: Path) -> None:  # type: ignore[no-untyped-def]
+    assert page.locator("canvas").count() >= 1
+    assert page.get_by_text("kinemimic studio").first.is_visible()
+    time.sleep(1.0)
+    shown = _canvas_rgb(page, artefacts / "robot-shown.png")
+    page.get_by_text("Show robot", exact=True).click()
+    _wait(lambda: not studio.show_robot.value, 30, "the Show robot box to clear")
+    time.sleep(1.5)
+    hidden = _canvas_rgb(page, artefacts / "robot-hidden.png")
+    page.get_by_text("Show robot", exact=True).click()
+    _wait(lambda: studio.show_robot.value, 30, "the Show robot box to tick")
+    assert shown.shape == hidden.shape
+    diff = np.abs(shown - hidden).sum(axis=2) > 30
+    # the robot is drawn where its pixels differ from the floor behind it: a compact blob of a few hundred
+    # pixels or more, not scattered noise
+    assert diff.sum() > 300, f"only {diff.sum()} pixels change when the robot is hidden"
+    ys, xs = np.nonzero(diff)
+    h, w = diff.shape
+    assert (ys.max() - ys.min()) < 0.9 * h and (xs.max() - xs.min()) < 0.9 * w
+    # shown and hidden differ in colour there: the robot's grey, not the background's white
+    assert shown[diff].mean() < hidden[diff].mean()
+
+
+def test_record_from_a_file_source_becomes_a_clip(page, studio, msrc12_csv, artefacts: Path) -> None:  # type: ignore[no-untyped-def]
+    src = _text_field(page, "Source")
+    src.fill(f"file:{msrc12_csv}")
+    src.press("Enter")
+    _wait(lambda: studio.source_text.value == f"file:{msrc12_csv}", 30, "the source field to reach the server")
+    page.get_by_role("button", name="Start live", exact=True).click()
+    _wait(lambda: studio.live is not None and studio.live.state.skeleton is not None, 90, "live skeletons")
+    page.get_by_role("button", name="Record", exact=True).click()
+    _wait(lambda: studio.live.state.recording, 30, "the take to start")
+    _wait(lambda: studio.live.state.frames_recorded >= 100, 60, "two seconds of take")
+    page.get_by_role("button", name="Stop recording", exact=True).click()
+    _wait(lambda: studio.clip is not None and studio.clip.startswith("take-"), 60, "the take to become a clip")
+    page.get_by_role("button", name="Stop live", exact=True).click()
+    clip_dir = studio.library.clip_dir(studio.clip)
+    for f in ("motion.npz", "skeleton.npz", "meta.json"):
+        assert (clip_dir / f).is_file(), f
+    m = Motion.load(clip_dir / "motion.npz")
+    assert m.robot == "mbot" and m.duration_s >= 1.9
+    assert np.ptp(m.q, axis=0).max() > 0.05  # it imitated someone: the joints moved
+    seq = studio.library.load_skeleton(studio.clip)
+    assert seq is not None and len(seq) >= 50
+    page.get_by_text(f"**{studio.clip}**".strip("*")).first.wait_for()
+    page.screenshot(path=str(artefacts / "recorded.png"), timeout=SLOW_MS)
+
+
+def test_trim_on_the_timeline_changes_the_duration(page, studio, artefacts: Path) -> None:  # type: ignore[no-untyped-def]
+    assert studio.clip is not None
+    before = studio.motion.duration_s
+    start, end = _text_field(page, "Range start (s)"), _text_field(page, "Range end (s)")
+    start.fill("0.2")
+    start.press("Tab")
+    end.fill("1.2")
+    end.press("Tab")
+    _wait(lambda: abs(studio.range_end.value - 1.2) < 1e-6 and abs(studio.range_start.value - 0.2) < 1e-6, 30,
+          "the range to reach the server")  # fmt: skip
+    page.get_by_role("button", name="Trim to range", exact=True).click()
+    _wait(lambda: studio.motion.duration_s < before - 0.5, 30, "the trim")
+    on_disk = studio.library.load_motion(studio.clip)
+    assert on_disk.duration_s == pytest.approx(1.0, abs=0.05)
+    page.get_by_text("duration 1.00 s").first.wait_for()
+    page.screenshot(path=str(artefacts / "trimmed.png"), timeout=SLOW_MS)
+    page.get_by_role("button", name="Undo", exact=True).click()
+    _wait(lambda: studio.motion.duration_s == pytest.approx(before), 30, "the undo")
+
+
+def _falling_motion(robot: RobotModel) -> Motion:
+    """Standing, then both ankles pitched to their limit over a second: the robot tips over."""
+    t = np.arange(0.0, 3.0, 0.02)
+    q = np.tile(robot.standing_q, (len(t), 1))
+    w = np.clip((t - 0.5) / 1.0, 0.0, 1.0)
+    for role in ("l_ankle_pitch", "r_ankle_pitch"):
+        i = robot.roles[role]
+        q[:, i] = (1 - w) * robot.standing_q[i] + w * robot.lower_rad[i]
+    return Motion(t=t, q=q, joint_names=robot.joint_names, fps=50.0, robot=robot.name)
+
+
+def test_check_marks_the_fall(page, studio, robot: RobotModel, tmp_path: Path, artefacts: Path) -> None:  # type: ignore[no-untyped-def]
+    path = _falling_motion(robot).save(tmp_path / "tip-over.npz")
+    with page.expect_file_chooser() as fc:
+        page.get_by_role("button", name="Import file", exact=True).click()
+    fc.value.set_files(str(path))
+    _wait(lambda: studio.clip == "tip-over", 60, "the import")
+    page.get_by_role("button", name="Check", exact=True).click()
+    _wait(lambda: any(m["kind"] == "fall" for m in studio.marks), 60, "the check")
+    fall = next(m for m in studio.marks if m["kind"] == "fall")
+    assert 0.5 < fall["t"] < 3.0
+    button = page.get_by_role("button", name=f"✖ fall at {fall['t']:.2f} s")
+    button.wait_for()
+    button.click()  # the mark moves the playhead there
+    _wait(lambda: abs(studio.t - fall["t"]) < 0.05, 30, "the playhead at the fall")
+    page.screenshot(path=str(artefacts / "checked.png"), timeout=SLOW_MS)
+
+
+def test_uploads_stay_inside_the_library(studio, robot: RobotModel, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    from kinemimic.errors import InputFormatError
+
+    outside = studio.library.root.parent
+    before = set(outside.iterdir())
+    name = studio.import_file("../../escape.npz", _falling_motion(robot).save(tmp_path / "x.npz").read_bytes())
+    assert studio.library.clip_dir(name).is_relative_to(studio.library.root)
+    with pytest.raises(InputFormatError):
+        studio.import_file("../not-a-motion.npz", b"not a zip")
+    assert set(outside.iterdir()) == before
