@@ -32,7 +32,7 @@ NEAR_FLOOR_M = 0.004
 
 def _hull(points: FloatArray) -> FloatArray:
     """Convex hull (k, 2) counter-clockwise of 2-D points (monotone chain; plain floats: a few points a tick)."""
-    pts = sorted({(round(x, 9), round(y, 9)) for x, y in np.asarray(points, dtype=np.float64)[:, :2].tolist()})
+    pts = sorted({(x, y) for x, y in np.round(np.asarray(points, dtype=np.float64)[:, :2], 9).tolist()})
     if len(pts) <= 2:
         return np.array(pts, dtype=np.float64).reshape(-1, 2)
 
@@ -130,6 +130,8 @@ class Simulation:
         foot_bodies = {int(m.geom_bodyid[g]) for g in self._sole_geoms}
         self._floor_geoms = {g for g in range(m.ngeom) if m.geom_bodyid[g] == 0}
         self._body_geoms = {g for g in range(m.ngeom) if m.geom_bodyid[g] not in foot_bodies | {0}}
+        self._is_floor = np.isin(np.arange(m.ngeom), list(self._floor_geoms))
+        self._is_body = np.isin(np.arange(m.ngeom), list(self._body_geoms))
         self._sole_body = {k: int(m.site_bodyid[robot.sites[k]]) for k in ("l_sole", "r_sole")}
         self.intended_tilt = 0.0
         self.intended_height: float | None = None
@@ -196,14 +198,11 @@ class Simulation:
     def body_on_floor(self) -> bool:
         """True when a geom other than the feet touches the floor."""
         d = self.data
-        for i in range(d.ncon):
-            c = d.contact[i]
-            g1, g2 = int(c.geom1), int(c.geom2)
-            if (g1 in self._floor_geoms and g2 in self._body_geoms) or (
-                g2 in self._floor_geoms and g1 in self._body_geoms
-            ):
-                return True
-        return False
+        if d.ncon == 0:
+            return False
+        g = d.contact.geom[: d.ncon]  # (ncon, 2), one array read rather than a struct per contact
+        floor, body = self._is_floor[g], self._is_body[g]
+        return bool(np.any((floor[:, 0] & body[:, 1]) | (floor[:, 1] & body[:, 0])))
 
     def set_intended_tilt(self, q: FloatArray) -> None:
         """The torso tilt (rad) and height (m) that pose ``q`` implies with its lower sole flat on the floor."""

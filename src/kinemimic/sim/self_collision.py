@@ -101,8 +101,12 @@ class SelfCollisionDetector:
         m.opt.disableflags &= ~int(mujoco.mjtDisableBit.mjDSBL_FILTERPARENT)
         self.model = m
         self.data = mujoco.MjData(m)
-        self.excluded: set[tuple[int, int]] = set()
-        self.excluded = set(self._pairs(robot.qpos(robot.standing_q), depth=-np.inf))
+        self._geom_body = np.asarray(m.geom_bodyid, dtype=np.int64)
+        self._excluded = np.zeros((m.nbody, m.nbody), dtype=bool)
+        #: body pairs in contact in the standing pose (left out: they touch by design)
+        self.excluded: set[tuple[int, int]] = set(self._pairs(robot.qpos(robot.standing_q), depth=-np.inf))
+        for a, b in self.excluded:
+            self._excluded[a, b] = self._excluded[b, a] = True
 
     def _body_name(self, b: int) -> str:
         return mujoco.mj_id2name(self.model, mujoco.mjtObj.mjOBJ_BODY, b) or f"body{b}"
@@ -112,18 +116,16 @@ class SelfCollisionDetector:
         d.qpos[:] = qpos
         mujoco.mj_kinematics(m, d)
         mujoco.mj_collision(m, d)
+        if d.ncon == 0:
+            return {}
         lim = self.depth_m if depth is None else depth
+        bodies = self._geom_body[d.contact.geom[: d.ncon]]  # (ncon, 2)
+        over = -np.asarray(d.contact.dist[: d.ncon])
+        keep = (over > lim) & ~self._excluded[bodies[:, 0], bodies[:, 1]] & (bodies[:, 0] != bodies[:, 1])
         out: dict[tuple[int, int], float] = {}
-        for i in range(d.ncon):
-            c = d.contact[i]
-            b1, b2 = int(m.geom_bodyid[c.geom[0]]), int(m.geom_bodyid[c.geom[1]])
-            if b1 == b2:
-                continue
+        for (b1, b2), o in zip(bodies[keep].tolist(), over[keep].tolist(), strict=True):
             key = (min(b1, b2), max(b1, b2))
-            over = -float(c.dist)
-            if key in self.excluded or over <= lim:
-                continue
-            out[key] = max(out.get(key, 0.0), over)
+            out[key] = max(out.get(key, 0.0), o)
         return out
 
     def contacts_qpos(self, qpos: FloatArray) -> dict[tuple[int, int], float]:
