@@ -50,7 +50,7 @@ def run(args: argparse.Namespace) -> int:
     finally:
         if writer is not None:
             writer.close()
-    s = {**rep.summary(), "self_collisions": log.finish().summary()}
+    s = {**rep.summary(), "self_collisions": log.finish().summary(bodies_checked=collisions.bodies_checked)}
     if args.json:
         emit_json(s)
     else:

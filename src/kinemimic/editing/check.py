@@ -128,7 +128,7 @@ def check(
     for h in ops.velocity_limit_hits(m, robot):
         marks.append(Mark("velocity_limit", h.start_s, h.end_s, f"{h.joint} too fast", h.as_dict()))
     marks.sort(key=lambda k: (k.start_s, MARK_KINDS.index(k.kind)))
-    summary = {**rep.summary(), "self_collisions": log.summary()}
+    summary = {**rep.summary(), "self_collisions": log.summary(bodies_checked=det.bodies_checked)}
     return CheckReport(tuple(marks), summary, np.asarray(rep.t), margin)
 
 

@@ -173,8 +173,10 @@ def validate(program: Program, library: ClipLibrary, robot: Any, path: str | Pat
             continue
         try:
             out.append(library.load_motion(s.clip, robot))
-        except (LibraryError, InputFormatError) as exc:
-            raise InputFormatError(path, s.line or None, f"clip {s.clip!r}: {exc}") from None
+        except LibraryError as exc:
+            raise InputFormatError(path, s.line or None, str(exc)) from None
+        except InputFormatError as exc:
+            raise InputFormatError(path, s.line or None, f"clip {s.clip!r}: {exc.reason}") from None
     return out
 
 

@@ -58,10 +58,13 @@ class SelfCollisionLog:
         self.events.sort()
         return self
 
-    def summary(self, first: int = 5) -> dict[str, Any]:
-        """``{"count": events, "ticks": ..., "first_s": [start times of the first few], "pairs": [...]}``."""
+    def summary(self, first: int = 5, bodies_checked: int | None = None) -> dict[str, Any]:
+        """``{"count": events, "ticks": ..., "first_s": [start times of the first few], "pairs": [...]}``, and
+        ``bodies_checked`` (the detector's) when given."""
         ev = sorted(self.events)
+        extra = {} if bodies_checked is None else {"bodies_checked": bodies_checked}
         return {
+            **extra,
             "count": len(ev),
             "ticks": self.ticks,
             "first_s": [round(e[0], 3) for e in ev[:first]],
@@ -102,6 +105,9 @@ class SelfCollisionDetector:
         self.model = m
         self.data = mujoco.MjData(m)
         self._geom_body = np.asarray(m.geom_bodyid, dtype=np.int64)
+        #: how many of the robot's bodies have a geom that can collide (a model with geoms on its feet alone,
+        #: such as OP3 without meshes, cannot show a self-collision)
+        self.bodies_checked = len({int(b) for b in self._geom_body[np.asarray(m.geom_contype) > 0]})
         self._excluded = np.zeros((m.nbody, m.nbody), dtype=bool)
         #: body pairs in contact in the standing pose (left out: they touch by design)
         self.excluded: set[tuple[int, int]] = set(self._pairs(robot.qpos(robot.standing_q), depth=-np.inf))
