@@ -590,12 +590,16 @@ def test_edit_cli_bad_input_exits_2(tmp_path: Path, capsys: pytest.CaptureFixtur
     (tmp_path / "corrupt.npz").write_bytes(b"PK\x03\x04 not really a zip")
     np.savez(tmp_path / "notmotion.npz", x=np.zeros(3))
     (tmp_path / "text.npz").write_text("hello")
+    with np.load(good) as z:
+        arrays = {k: z[k] for k in z.files}
+    np.savez(tmp_path / "badmeta.npz", **{**arrays, "meta": np.array("{not json")})
     out = str(tmp_path / "o.npz")
     cases = [
         (["edit", str(good), "-o", out, "--concat", str(other_path)], "op3"),
         (["edit", str(tmp_path / "corrupt.npz"), "-o", out, "--mirror"], "corrupt.npz"),
         (["edit", str(tmp_path / "notmotion.npz"), "-o", out, "--mirror"], "notmotion.npz"),
         (["edit", str(tmp_path / "text.npz"), "-o", out, "--mirror"], "text.npz"),
+        (["edit", str(tmp_path / "badmeta.npz"), "-o", out, "--mirror"], "badmeta.npz"),
         (["edit", str(good), "-o", out, "--trim", "3:1"], "--trim"),
         (["edit", str(good), "-o", out, "--speed", "-2"], "--speed"),
         (["edit", str(good), "-o", out, "--keyframe", "0.1", "nope=3"], "nope"),

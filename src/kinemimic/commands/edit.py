@@ -89,7 +89,9 @@ def _pose(text: str, motion: Motion) -> dict[str, float]:
 
 
 def _load(path: str, robot: Any, what: str) -> Motion:
-    m = Motion.load(path)
+    from kinemimic.editing.library import read_motion
+
+    m = read_motion(path)
     if robot is not None and m.joint_names != tuple(robot.joint_names):
         raise InputFormatError(path, None, f"{what} holds joints of robot {m.robot!r}, not of {robot.name!r}")
     return m

@@ -60,6 +60,17 @@ def _now() -> str:
     return time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
 
 
+def read_motion(path: str | Path) -> Motion:
+    """:meth:`Motion.load`, with any fault of the file (its ``meta`` not JSON, an array of the wrong kind) an
+    :class:`InputFormatError` naming it."""
+    try:
+        return Motion.load(path)
+    except InputFormatError:
+        raise
+    except (ValueError, TypeError, KeyError, OSError, EOFError, zipfile.BadZipFile) as exc:
+        raise InputFormatError(path, None, f"not a kinemimic motion file ({type(exc).__name__}: {exc})") from None
+
+
 # ------------------------------------------------------------------------------------------------ skeleton file
 
 
@@ -200,7 +211,7 @@ class ClipLibrary:
                 raise InputFormatError(meta_path, None, f"not JSON ({exc})") from None
             if not isinstance(meta, dict):
                 raise InputFormatError(meta_path, None, "not a JSON object")
-        m = Motion.load(mpath)
+        m = read_motion(mpath)
         meta = {**meta, "name": name, "robot": m.robot, "duration_s": round(m.duration_s, 4), "frames": len(m)}
         meta.setdefault("fps", m.fps)
         return ClipInfo(
@@ -217,7 +228,7 @@ class ClipLibrary:
         path = self.clip_file(name, "motion.npz")
         if not path.is_file():
             raise LibraryError(f"clip {name!r} is not in the library")
-        m = Motion.load(path)
+        m = read_motion(path)
         if robot is not None and m.joint_names != tuple(robot.joint_names):
             raise InputFormatError(path, None, f"clip {name!r} is for robot {m.robot!r}, not {robot.name!r}")
         return m

@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 
 from kinemimic.editing import ops
-from kinemimic.editing.library import ClipLibrary, LibraryError
+from kinemimic.editing.library import ClipLibrary, LibraryError, read_motion
 from kinemimic.errors import InputFormatError
 from kinemimic.motion import Motion
 
@@ -77,7 +77,7 @@ class EditSession:
             m = library.load_motion(name, robot)
             m.save(base_path)
             self._journal.unlink(missing_ok=True)
-        self.base = Motion.load(base_path)
+        self.base = read_motion(base_path)
         if self.base.joint_names != tuple(robot.joint_names):
             raise InputFormatError(
                 base_path, None, f"clip {name!r} is for robot {self.base.robot!r}, not {robot.name!r}"
@@ -137,7 +137,7 @@ class EditSession:
 
     def _load_asset(self, h: str) -> Motion:
         path = self.library.clip_file(self.name, f"assets/{h}.npz")
-        return Motion.load(path)
+        return read_motion(path)
 
     def _run(self, op: str, p: dict[str, Any]) -> Change:
         m, r = self.motion, self.robot
