@@ -415,6 +415,25 @@ def test_journal_replay_after_a_crash_restores_every_change(seq: list, undos: in
         assert s3.problems == []
 
 
+def test_a_broken_journal_line_keeps_what_came_before(tmp_path: Path) -> None:
+    lib = _session_lib(tmp_path, _long_motion(3))
+    s = E.EditSession(lib, "c", _ROBOT)
+    s.apply("trim", start=0.2, end=1.5)
+    after_trim = s.motion
+    s.apply("mirror")
+    journal = tmp_path / "clips" / "c" / "journal.jsonl"
+    lines = journal.read_text().splitlines()
+    journal.write_text(lines[0] + "\n" + "this is not json\n" + lines[1] + "\n")
+    s2 = E.EditSession(lib, "c", _ROBOT)
+    same(s2.motion, after_trim)
+    assert len(s2.problems) == 1 and ":2:" in s2.problems[0]
+    assert (tmp_path / "clips" / "c" / "journal.broken.jsonl").is_file()
+    s2.apply("speed", x=0.5)
+    s3 = E.EditSession(lib, "c", _ROBOT)
+    assert s3.problems == []
+    same(s3.motion, s2.motion)
+
+
 def test_session_for_another_robot_is_refused(tmp_path: Path) -> None:
     lib = E.ClipLibrary(tmp_path)
     other = Motion(t=np.arange(3) / 50, q=np.zeros((3, 2)), joint_names=("a", "b"), fps=50, robot="op3")

@@ -37,7 +37,15 @@ from kinemimic.motion import Motion
 from kinemimic.skeleton import SkeletonSequence
 
 NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
-CLIP_FILES = ("motion.npz", "skeleton.npz", "thumbnail.png", "meta.json", "base.npz", "journal.jsonl")
+CLIP_FILES = (
+    "motion.npz",
+    "skeleton.npz",
+    "thumbnail.png",
+    "meta.json",
+    "base.npz",
+    "journal.jsonl",
+    "journal.broken.jsonl",
+)
 PROGRAM_SUFFIX = ".program"
 SKELETON_FORMAT_VERSION = 1
 
@@ -191,7 +199,7 @@ class ClipLibrary:
         for name in self.names():
             try:
                 out.clips.append(self.info(name))
-            except (InputFormatError, LibraryError) as exc:
+            except (InputFormatError, LibraryError, OSError) as exc:
                 out.problems.append(f"{name}: {exc}")
         progs = self.root / "programs"
         out.programs = sorted(p.stem for p in progs.glob("*" + PROGRAM_SUFFIX) if NAME_RE.match(p.stem))

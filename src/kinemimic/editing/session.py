@@ -105,12 +105,23 @@ class EditSession:
                 self._do(entry, journal=False)
             except (ValueError, KeyError, TypeError, ops.EditError, LibraryError, InputFormatError) as exc:
                 last = all(not rest.strip() for rest in lines[i:])
-                what = "torn last line dropped" if last else "replay stopped there; later lines kept on disk"
-                self.problems.append(f"{self._journal}:{i}: {exc} ({what})")
-                if last:  # cut the torn tail so the next entry starts on a fresh line
+                if last:  # a torn tail (a crash while writing it): cut it so the next entry starts on a fresh line
+                    self.problems.append(f"{self._journal}:{i}: {exc} (torn last line dropped)")
                     with self._journal.open("r+b") as fh:
                         fh.truncate(good)
                         os.fsync(fh.fileno())
+                    return
+                # a fault before the end: the clip stays as replayed up to it, and the journal is set aside
+                # (kept for a look) so what is done from now on replays
+                broken = self.library.clip_file(self.name, "journal.broken.jsonl")
+                os.replace(self._journal, broken)
+                self.motion.save(self.library.clip_file(self.name, "base.npz"))
+                self.base = self.motion
+                self._undo.clear()
+                self._redo.clear()
+                self.problems.append(
+                    f"{self._journal}:{i}: {exc} (replayed up to there; the journal is kept as {broken.name})"
+                )
                 return
             good += len(line) + 1
 
@@ -213,7 +224,8 @@ class EditSession:
                 raise ops.EditError(f"{op}: give clip=NAME or motion=Motion")
             if other is not None:
                 params["asset"] = self._asset(other)
-        params = json.loads(json.dumps(params))  # JSON values only: what replays is what ran
+        # JSON values only (numpy numbers and arrays as plain ones): what replays is what ran
+        params = json.loads(json.dumps(params, default=lambda o: o.tolist() if hasattr(o, "tolist") else str(o)))
         return self._do({"kind": "op", "op": op, "params": params}, journal=True)
 
     def undo(self) -> Motion:
