@@ -548,19 +548,30 @@ def test_check_marks_the_collision_and_the_choreography_is_clean(robot: RobotMod
     assert not clean.fell
 
 
-@pytest.mark.slow
-def test_check_marks_the_fall_of_a_motion_made_to_fall(robot: RobotModel) -> None:
+def _made_to_fall(robot: RobotModel) -> Motion:
     t = np.arange(200) / 50.0
     q = np.tile(robot.standing_q, (200, 1))
     lean = np.clip((t - 1.0) / 0.3, 0, 1)  # from 1 s: both hips pitched hard forward in 0.3 s, ankles back
     for side in "lr":
         q[:, robot.roles[f"{side}_hip_pitch"]] = -np.deg2rad(80) * lean
         q[:, robot.roles[f"{side}_ankle_pitch"]] = np.deg2rad(40) * lean
-    rep = E.check(make_motion(q, 50.0, robot), robot)
+    return make_motion(q, 50.0, robot)
+
+
+@pytest.mark.slow
+def test_check_marks_the_fall_of_a_motion_made_to_fall(robot: RobotModel) -> None:
+    rep = E.check(_made_to_fall(robot), robot)
     falls = rep.of_kind("fall")
     assert rep.fell and len(falls) == 1 and 1.0 <= falls[0].start_s <= 4.0
     low = rep.of_kind("low_margin")
     assert low and low[0].start_s <= falls[0].start_s
+
+
+@pytest.mark.slow
+def test_make_it_stand_keeps_a_falling_clip_on_its_feet(robot: RobotModel) -> None:
+    res = E.make_it_stand(_made_to_fall(robot), robot)
+    assert set(res.changed_deg) <= {n for g in ("left_leg", "right_leg") for n in E.joint_groups(robot)[g]}
+    assert not E.check(res.motion, robot).fell
 
 
 @pytest.mark.slow
