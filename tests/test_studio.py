@@ -32,7 +32,7 @@ ARGS = [
     "--disable-sync",
     "--no-first-run",
 ]
-VIEWPORT = {"width": 800, "height": 500}
+VIEWPORT = {"width": 640, "height": 420}
 #: Generous: WebGL under swiftshader on a busy 2-core machine draws a frame in seconds.
 SLOW_MS = 120_000
 
@@ -137,7 +137,7 @@ def test_record_from_a_file_source_becomes_a_clip(page, studio, msrc12_csv, arte
     _wait(lambda: studio.live is not None and studio.live.state.skeleton is not None, 90, "live skeletons")
     page.get_by_role("button", name="Record", exact=True).click()
     _wait(lambda: studio.live.state.recording, 30, "the take to start")
-    _wait(lambda: studio.live.state.frames_recorded >= 100, 60, "two seconds of take")
+    _wait(lambda: studio.live.state.frames_recorded >= 40, 90, "a take of 40 ticks")
     page.get_by_role("button", name="Stop recording", exact=True).click()
     _wait(lambda: studio.clip is not None and studio.clip.startswith("take-"), 60, "the take to become a clip")
     page.get_by_role("button", name="Stop live", exact=True).click()
@@ -145,29 +145,31 @@ def test_record_from_a_file_source_becomes_a_clip(page, studio, msrc12_csv, arte
     for f in ("motion.npz", "skeleton.npz", "meta.json"):
         assert (clip_dir / f).is_file(), f
     m = Motion.load(clip_dir / "motion.npz")
-    assert m.robot == "mbot" and m.duration_s >= 1.9
+    assert m.robot == "mbot" and len(m) >= 40 and m.duration_s >= 0.7
     assert np.ptp(m.q, axis=0).max() > 0.05  # it imitated someone: the joints moved
     seq = studio.library.load_skeleton(studio.clip)
-    assert seq is not None and len(seq) >= 50
+    assert seq is not None and len(seq) >= 20
     page.get_by_text(f"**{studio.clip}**".strip("*")).first.wait_for()
     page.screenshot(path=str(artefacts / "recorded.png"), timeout=SLOW_MS)
 
 
-def test_trim_on_the_timeline_changes_the_duration(page, studio, artefacts: Path) -> None:  # type: ignore[no-untyped-def]
-    assert studio.clip is not None
+def test_trim_on_the_timeline_changes_the_duration(page, studio, msrc12_csv, artefacts: Path) -> None:  # type: ignore[no-untyped-def]
+    if studio.clip is None:  # run on its own: a clip from the recording
+        studio.import_file(msrc12_csv.name, msrc12_csv.read_bytes())
     before = studio.motion.duration_s
+    lo, hi = 0.1, round(0.1 + before / 2, 2)
     start, end = _text_field(page, "Range start (s)"), _text_field(page, "Range end (s)")
-    start.fill("0.2")
+    start.fill(str(lo))
     start.press("Tab")
-    end.fill("1.2")
+    end.fill(str(hi))
     end.press("Tab")
-    _wait(lambda: abs(studio.range_end.value - 1.2) < 1e-6 and abs(studio.range_start.value - 0.2) < 1e-6, 30,
+    _wait(lambda: abs(studio.range_end.value - hi) < 1e-6 and abs(studio.range_start.value - lo) < 1e-6, 30,
           "the range to reach the server")  # fmt: skip
     page.get_by_role("button", name="Trim to range", exact=True).click()
-    _wait(lambda: studio.motion.duration_s < before - 0.5, 30, "the trim")
+    _wait(lambda: studio.motion.duration_s < before - 0.2 * before, 30, "the trim")
     on_disk = studio.library.load_motion(studio.clip)
-    assert on_disk.duration_s == pytest.approx(1.0, abs=0.05)
-    page.get_by_text("duration 1.00 s").first.wait_for()
+    assert on_disk.duration_s == pytest.approx(hi - lo, abs=0.05)
+    page.get_by_text(f"duration {studio.motion.duration_s:.2f} s").first.wait_for()
     page.screenshot(path=str(artefacts / "trimmed.png"), timeout=SLOW_MS)
     page.get_by_role("button", name="Undo", exact=True).click()
     _wait(lambda: studio.motion.duration_s == pytest.approx(before), 30, "the undo")

@@ -88,6 +88,8 @@ class Studio:
         self._closing = False
         self._suppress_scrub = False
         self._kf_suppress = False
+        self._slider_q: FloatArray | None = None
+        self._last_goto = 0.0
 
         scene = self.server.scene
         scene.set_up_direction("+z")
@@ -457,7 +459,9 @@ class Studio:
             self.view.show_skeleton(seq.positions[i], seq.state[i])
         else:
             self.view.show_skeleton(None)
-        self._sync_joint_sliders(q)
+        # the keyframe sliders follow once the playhead rests (23 widgets a frame would halve the view's rate)
+        self._slider_q = q
+        self._last_goto = time.monotonic()
 
     def _on_scrub(self) -> None:
         if self._suppress_scrub:
@@ -487,6 +491,9 @@ class Studio:
             now = time.monotonic()
             dt, last = now - last, now
             m = self.motion
+            if self._slider_q is not None and not self.playing and now - self._last_goto > 0.2:
+                q, self._slider_q = self._slider_q, None
+                self._sync_joint_sliders(q)
             if not self.playing or m is None:
                 continue
             t = self.t + dt

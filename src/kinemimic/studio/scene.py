@@ -1,8 +1,8 @@
 """The studio's 3D view: the robot built from its own MJCF geoms, posed by MuJoCo forward kinematics, the
 operator's skeleton beside it, the COM and the support polygon on the floor.
 
-:class:`RobotView` adds its nodes to a viser scene once (one frame per body, the body's geoms as meshes under
-it) and :meth:`RobotView.show` moves the body frames only, so a pose update is one small message per body.
+:class:`RobotView` adds its nodes to a viser scene once and :meth:`RobotView.show` sends only poses: the
+primitive geoms as instances of three batched unit meshes, the mesh geoms by their body's frame.
 World frame: z up, the robot standing on the floor (its lowest sole at z = 0) at the origin, facing +x.
 """
 
@@ -138,7 +138,7 @@ class RobotPose:
         mass = self.robot.body_mass
         com = (mass[:, None] * d.xipos).sum(axis=0) / mass.sum()
         com[2] += lift
-        return {"xpos": xpos, "xquat": d.xquat.copy(), "soles": np.array(corners), "com": com}
+        return {"xpos": xpos, "xquat": d.xquat.copy(), "soles": np.array(corners), "com": com, "lift": lift}
 
     def support_margin(self, pose: dict[str, FloatArray], support: str = "double") -> tuple[float, FloatArray]:
         """The COM's signed distance (m) inside the support polygon and the polygon (H, 2): both soles'
@@ -154,8 +154,38 @@ class RobotPose:
         return hull_margin(pose["com"][:2], hull), hull
 
 
+def mat_to_wxyz(R: FloatArray) -> FloatArray:
+    """Rotation matrices (N, 3, 3) to unit quaternions (N, 4) w, x, y, z."""
+    R = np.asarray(R, np.float64).reshape(-1, 3, 3)
+    out = np.empty((len(R), 4))
+    for k in range(len(R)):
+        mujoco.mju_mat2Quat(out[k], R[k].reshape(9))
+    return out
+
+
+#: The unit primitives the geoms are instances of: a box of half-size 1, a sphere and a cylinder of radius 1
+#: (the cylinder 2 long along z). A capsule is a cylinder and two spheres.
+PRIMITIVES = ("box", "sphere", "cylinder")
+
+
+def _unit(kind: str) -> tuple[FloatArray, NDArray[np.int64]]:
+    import trimesh
+
+    if kind == "box":
+        m = trimesh.creation.box(extents=(2.0, 2.0, 2.0))
+    elif kind == "sphere":
+        m = trimesh.creation.icosphere(subdivisions=2, radius=1.0)
+    else:
+        m = trimesh.creation.cylinder(radius=1.0, height=2.0, sections=20)
+    return np.asarray(m.vertices, np.float64), np.asarray(m.faces, np.int64)
+
+
 class RobotView:
-    """The robot, the skeleton, COM and support polygon as nodes of the viser ``scene`` under ``root``."""
+    """The robot, the skeleton, COM and support polygon as nodes of the viser ``scene`` under ``root``.
+
+    Boxes, spheres, ellipsoids, cylinders and capsules are instances of three unit primitives (one batched
+    mesh each, so a pose update is a few messages whatever the robot); mesh geoms are meshes under their
+    body's frame."""
 
     def __init__(self, scene: Any, robot: RobotModel, root: str = "/robot") -> None:
         self.scene = scene
@@ -163,25 +193,56 @@ class RobotView:
         self.root = root
         self.pose = RobotPose(robot)
         m = robot.model
+        T = mujoco.mjtGeom
+        # per primitive: (geom, offset along the geom's z in units of size[1] (capsule caps), scale (3,), rgb)
+        inst: dict[str, list[tuple[int, float, tuple[float, float, float], tuple[int, int, int]]]] = {
+            k: [] for k in PRIMITIVES
+        }
         self.bodies: dict[int, Any] = {}
         self.geom_count = 0
         for g in range(m.ngeom):
-            mesh = geom_mesh(m, g)
-            if mesh is None or m.geom_rgba[g][3] == 0.0:
+            kind, size, rgb = int(m.geom_type[g]), np.asarray(m.geom_size[g]), geom_rgb(m, g)
+            if m.geom_rgba[g][3] == 0.0 or kind in (T.mjGEOM_PLANE, T.mjGEOM_HFIELD):
                 continue
-            b = int(m.geom_bodyid[g])
-            if b not in self.bodies:
-                self.bodies[b] = scene.add_frame(f"{root}/body{b}", show_axes=False)
-            v, f = mesh
-            scene.add_mesh_simple(
-                f"{root}/body{b}/geom{g}",
-                vertices=v,
-                faces=f,
-                color=geom_rgb(m, g),
-                position=tuple(m.geom_pos[g]),
-                wxyz=tuple(m.geom_quat[g]),
-            )
             self.geom_count += 1
+            if kind == T.mjGEOM_BOX:
+                inst["box"].append((g, 0.0, tuple(size), rgb))
+            elif kind == T.mjGEOM_SPHERE:
+                inst["sphere"].append((g, 0.0, (size[0],) * 3, rgb))
+            elif kind == T.mjGEOM_ELLIPSOID:
+                inst["sphere"].append((g, 0.0, tuple(size), rgb))
+            elif kind == T.mjGEOM_CYLINDER:
+                inst["cylinder"].append((g, 0.0, (size[0], size[0], size[1]), rgb))
+            elif kind == T.mjGEOM_CAPSULE:
+                inst["cylinder"].append((g, 0.0, (size[0], size[0], size[1]), rgb))
+                inst["sphere"].append((g, 1.0, (size[0],) * 3, rgb))
+                inst["sphere"].append((g, -1.0, (size[0],) * 3, rgb))
+            else:  # a mesh: under its body's frame
+                mesh = geom_mesh(m, g)
+                if mesh is None:
+                    continue
+                b = int(m.geom_bodyid[g])
+                if b not in self.bodies:
+                    self.bodies[b] = scene.add_frame(f"{root}/body{b}", show_axes=False)
+                scene.add_mesh_simple(
+                    f"{root}/body{b}/geom{g}", vertices=mesh[0], faces=mesh[1], color=rgb,
+                    position=tuple(m.geom_pos[g]), wxyz=tuple(m.geom_quat[g]),
+                )  # fmt: skip
+        self._inst: dict[str, tuple[NDArray[np.int64], FloatArray, FloatArray]] = {}
+        self.batches: dict[str, Any] = {}
+        for kind, rows in inst.items():
+            if not rows:
+                continue
+            geoms = np.array([r[0] for r in rows], np.int64)
+            offset = np.array([r[1] for r in rows]) * m.geom_size[geoms, 1]
+            self._inst[kind] = (geoms, offset, np.array([r[2] for r in rows]))
+            v, f = _unit(kind)
+            n = len(rows)
+            self.batches[kind] = scene.add_batched_meshes_simple(
+                f"{root}/{kind}s", vertices=v, faces=f, batched_wxyzs=np.tile([1.0, 0, 0, 0], (n, 1)),
+                batched_positions=np.zeros((n, 3)), batched_scales=np.array([r[2] for r in rows]),
+                batched_colors=np.array([r[3] for r in rows], np.uint8), lod="off",
+            )  # fmt: skip
         self._bones = np.array([(int(a), int(c)) for a, c in BONES])
         self.skeleton = scene.add_line_segments(
             "/skeleton", points=np.zeros((len(self._bones), 2, 3)), colors=(40, 110, 220), thickness=0.006
@@ -196,7 +257,7 @@ class RobotView:
         self.updates = 0
 
     def set_robot_visible(self, visible: bool) -> None:
-        for h in self.bodies.values():
+        for h in (*self.bodies.values(), *self.batches.values()):
             h.visible = visible
 
     def show(self, q: FloatArray, support: str = "double", server: Any = None) -> float:
@@ -204,8 +265,17 @@ class RobotView:
         ``server``: the viser server, to send the whole update as one batch."""
         pose = self.pose.at(q)
         margin, hull = self.pose.support_margin(pose, support)
+        d = self.pose.data
+        lift = pose["lift"]
         ctx = server.atomic() if server is not None else _Null()
         with ctx:
+            for kind, (geoms, offset, _scale) in self._inst.items():
+                R = d.geom_xmat[geoms].reshape(-1, 3, 3)
+                pos = d.geom_xpos[geoms] + R[:, :, 2] * offset[:, None]
+                pos[:, 2] += lift
+                h = self.batches[kind]
+                h.batched_positions = pos
+                h.batched_wxyzs = mat_to_wxyz(R)
             for b, h in self.bodies.items():
                 h.position = pose["xpos"][b]
                 h.wxyz = pose["xquat"][b]
@@ -223,14 +293,16 @@ class RobotView:
     def show_skeleton(self, positions: FloatArray | None, state: NDArray[np.int8] | None = None) -> None:
         """Draw the skeleton (20, 3) camera frame beside the robot, or hide it (None)."""
         if positions is None:
-            self.skeleton.visible = False
+            if self.skeleton.visible:
+                self.skeleton.visible = False
             return
         p = skeleton_world(positions, max(self.robot.height_m, 0.2) * 1.1)
         bones = self._bones
         if state is not None and len(state) == N_JOINTS:
             bones = bones[(state[bones[:, 0]] > NOT_TRACKED) & (state[bones[:, 1]] > NOT_TRACKED)]
         self.skeleton.points = p[bones] if len(bones) else np.zeros((1, 2, 3))
-        self.skeleton.visible = True
+        if not self.skeleton.visible:
+            self.skeleton.visible = True
 
 
 class _Null:
