@@ -368,9 +368,13 @@ def test_undo_restores_the_state_before(seq: list, seed: int) -> None:
             _apply(s, op, p)
             if s.motion is not before:
                 history.append(s.motion)
+        n = len(history) - 1
+        assert len(s.history) == n
         for expected in reversed(history[:-1]):
             s.undo()
             same(s.motion, expected)
+            n -= 1
+            assert len(s.history) == n
         assert not s.can_undo
         with pytest.raises(E.EditError):
             s.undo()

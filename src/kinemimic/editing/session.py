@@ -67,7 +67,8 @@ class EditSession:
         self.problems: list[str] = []
         self._undo: list[Motion] = []
         self._redo: list[Motion] = []
-        self._ops: list[tuple[str, dict[str, Any]]] = []  # the history of applied ops (for listing)
+        self._ops: list[tuple[str, dict[str, Any]]] = []  # the edits that made the current motion
+        self._undone_ops: list[tuple[str, dict[str, Any]]] = []
         motion_path = library.clip_file(name, "motion.npz")
         if not motion_path.is_file():
             raise LibraryError(f"clip {name!r} is not in the library")
@@ -119,6 +120,8 @@ class EditSession:
                 self.base = self.motion
                 self._undo.clear()
                 self._redo.clear()
+                self._ops.clear()
+                self._undone_ops.clear()
                 self.problems.append(
                     f"{self._journal}:{i}: {exc} (replayed up to there; the journal is kept as {broken.name})"
                 )
@@ -188,18 +191,23 @@ class EditSession:
                 raise ops.EditError("nothing to undo")
             self._redo.append(self.motion)
             self.motion = self._undo.pop()
+            if self._ops:
+                self._undone_ops.append(self._ops.pop())
             change = Change(self.motion)
         elif kind == "redo":
             if not self._redo:
                 raise ops.EditError("nothing to redo")
             self._undo.append(self.motion)
             self.motion = self._redo.pop()
+            if self._undone_ops:
+                self._ops.append(self._undone_ops.pop())
             change = Change(self.motion)
         elif kind == "op":
             op, params = str(entry["op"]), dict(entry.get("params", {}))
             change = self._run(op, params)
             self._undo.append(self.motion)
             self._redo.clear()
+            self._undone_ops.clear()
             self.motion = change.motion
             self._ops.append((op, params))
         else:
@@ -237,6 +245,11 @@ class EditSession:
         return self._do({"kind": "redo"}, journal=True).motion
 
     @property
+    def history(self) -> list[tuple[str, dict[str, Any]]]:
+        """The edits (op, parameters) that lead from the base to the current motion, oldest first."""
+        return list(self._ops)
+
+    @property
     def can_undo(self) -> bool:
         return bool(self._undo)
 
@@ -252,3 +265,4 @@ class EditSession:
         self._undo.clear()
         self._redo.clear()
         self._ops.clear()
+        self._undone_ops.clear()
