@@ -113,6 +113,29 @@ class SelfCollisionDetector:
         self.excluded: set[tuple[int, int]] = set(self._pairs(robot.qpos(robot.standing_q), depth=-np.inf))
         for a, b in self.excluded:
             self._excluded[a, b] = self._excluded[b, a] = True
+        self._compile_excludes()
+
+    def _compile_excludes(self) -> None:
+        """The same model compiled with the standing pairs excluded, so MuJoCo does not make their contacts
+        every tick (the filter in :meth:`_pairs` stays, in case the compile differs or fails)."""
+        if not self.excluded:
+            return
+        m = self.model
+        try:
+            spec = self.robot.spec()
+            for g in spec.geoms:
+                on = g.parent.name != "world" and (g.contype or g.conaffinity)
+                g.contype = g.conaffinity = 1 if on else 0
+            for a, b in sorted(self.excluded):
+                spec.add_exclude(bodyname1=self._body_name(a), bodyname2=self._body_name(b))
+            m2 = spec.compile()
+        except (ValueError, AttributeError, TypeError):
+            return
+        if (m2.nq, m2.nbody, m2.ngeom) != (m.nq, m.nbody, m.ngeom) or not np.array_equal(m2.geom_bodyid, m.geom_bodyid):
+            return
+        m2.opt.disableflags &= ~int(mujoco.mjtDisableBit.mjDSBL_FILTERPARENT)
+        self.model = m2
+        self.data = mujoco.MjData(m2)
 
     def _body_name(self, b: int) -> str:
         return mujoco.mj_id2name(self.model, mujoco.mjtObj.mjOBJ_BODY, b) or f"body{b}"
