@@ -213,3 +213,50 @@ def test_uploads_stay_inside_the_library(studio, robot: RobotModel, tmp_path: Pa
     with pytest.raises(InputFormatError):
         studio.import_file("../not-a-motion.npz", b"not a zip")
     assert set(outside.iterdir()) == before
+
+
+def test_command_prints_its_url_and_stops_on_ctrl_c(tmp_path: Path) -> None:
+    import signal
+    import subprocess
+    import sys
+    import urllib.request
+
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    cmd = [sys.executable, "-m", "kinemimic.cli", "studio", "--port", "0", "--library", str(tmp_path / "lib")]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    try:
+        line = ""
+        t_end = time.monotonic() + 120
+        while time.monotonic() < t_end and not line.startswith("kinemimic studio: http://"):
+            line = proc.stdout.readline()  # type: ignore[union-attr]
+            assert line or proc.poll() is None, proc.stderr.read()  # type: ignore[union-attr]
+        url = line.split()[2]
+        assert url.startswith("http://127.0.0.1:")
+        assert urllib.request.urlopen(url, timeout=30).status == 200
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(60) == 0
+        assert "stopped" in proc.stderr.read()  # type: ignore[union-attr]
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert (tmp_path / "lib" / "clips").is_dir()
+
+
+def test_a_sink_failing_mid_play_stops_the_play(robot: RobotModel) -> None:
+    """A serial link whose other end goes away mid-play: the play stops and says which sink failed."""
+    import pty
+
+    from kinemimic.studio.live import PlaySession
+
+    master, slave = pty.openpty()
+    device = os.ttyname(slave)
+    m = _falling_motion(robot)
+    session = PlaySession(m, robot, (f"serial:{device}?protocol=native&baud=115200", "null"))
+    session.start()
+    _wait(lambda: session.state.q is not None, 30, "the play to start")
+    time.sleep(1.0)
+    os.close(master)
+    os.close(slave)
+    _wait(lambda: not session.running, 30, "the play to stop")
+    assert session.state.error is not None and device in session.state.error
+    assert session.state.reason == "sink failed"

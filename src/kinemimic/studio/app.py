@@ -8,6 +8,7 @@ Every file the page reads or writes is inside the library folder.
 
 from __future__ import annotations
 
+import contextlib
 import io
 import tempfile
 import threading
@@ -73,7 +74,8 @@ class Studio:
 
         self.robot = robot
         self.library = backend.open_library(library_dir)
-        self.server = viser.ViserServer(host=host, port=port, label="kinemimic studio", verbose=False)
+        with contextlib.redirect_stdout(io.StringIO()):  # viser's own banner: the command prints the URL
+            self.server = viser.ViserServer(host=host, port=port, label="kinemimic studio", verbose=False)
         self.host = host
         self.port = int(self.server.get_port())
         self.url = f"http://{host}:{self.port}"
@@ -145,6 +147,7 @@ class Studio:
             self.plot = gui.add_uplot(
                 data=(np.zeros(2), np.zeros(2)),
                 series=({"label": "t"}, {"label": "-", "stroke": CURVE_COLOURS[0]}),
+                scales={"x": {"time": False}},
                 aspect=2.0,
             )
 
@@ -313,7 +316,7 @@ class Studio:
         step = 1.0 / m.fps if m.fps > 0 else 0.02
         with self._lock:
             self._suppress_scrub = True
-            self.time.max = round(d, 6)
+            self.time.max = float(np.ceil(d * 100) / 100)
             self.time.step = round(step, 6)
             t = 0.0 if reset_time else min(self.t, d)
             self.time.value = t
@@ -730,4 +733,5 @@ class Studio:
             self.player.stop(wait_s=5.0)
         if self.live is not None:
             self.live.stop()
-        self.server.stop()
+        with contextlib.redirect_stdout(io.StringIO()):
+            self.server.stop()
