@@ -206,6 +206,18 @@ def test_a_cut_would_fail_the_continuity_bound(robot: RobotModel) -> None:
     assert np.abs(np.diff(cut.q, 2, axis=0)).max() > 5 * np.abs(np.diff(smooth.q, 2, axis=0)).max()
 
 
+def test_concat_of_two_rates_keeps_the_first_rate(robot: RobotModel) -> None:
+    t = np.arange(60) / 30.0
+    q = np.tile(robot.standing_q, (60, 1))
+    q[:, robot.roles["l_elbow"]] = 0.4 * np.sin(t)
+    a = make_motion(q, 30.0)
+    b = make_motion(np.tile(robot.standing_q, (100, 1)), 50.0)
+    out = E.concat(a, b, 0.3)
+    assert out.fps == 30.0
+    np.testing.assert_allclose(np.diff(out.t), 1 / 30.0, atol=1e-9)
+    assert out.duration_s == pytest.approx(a.duration_s + 1 / 30.0 + b.duration_s, abs=1 / 30.0)
+
+
 @FAST
 @given(m=motions(), u=st.floats(0.0, 1.0), data=st.data())
 def test_a_keyframe_holds_exactly_at_its_time(m: Motion, u: float, data: st.DataObject) -> None:

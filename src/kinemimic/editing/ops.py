@@ -251,11 +251,24 @@ def speed(m: Motion, x: float, robot: Any) -> Retimed:
     return Retimed(out, x, tuple((round(a, 6), round(b, 6)) for a, b in stretched))
 
 
+def resample(m: Motion, fps: float) -> Motion:
+    """``m`` at ``fps`` frames a second (linear interpolation; the last frame lands on or just before the end)."""
+    fps = float(fps)
+    if not (np.isfinite(fps) and fps > 0):
+        raise EditError(f"frame rate {fps:g}: must be > 0")
+    s = _rel(m)
+    t_new = np.arange(int(np.floor(m.duration_s * fps + 1e-6)) + 1) / fps
+    q = np.stack([np.interp(t_new, s, m.q[:, j]) for j in range(m.q.shape[1])], axis=1)
+    com = np.stack([np.interp(t_new, s, m.com[:, k]) for k in range(3)], axis=1)
+    idx = np.clip(np.searchsorted(s, t_new + EPS_S, side="right") - 1, 0, len(m) - 1)
+    return _replace(m, t=t_new, q=q, com=com, stability=m.stability[idx], fps=fps)
+
+
 def concat(a: Motion, b: Motion, blend_s: float = 0.0) -> Motion:
     """``a`` then ``b`` (same joints), ``b``'s first frame one frame interval after ``a``'s last, and ``b``'s
     frames before ``blend_s`` s replaced by a cubic (Hermite) transition from ``a``'s last pose and velocity
     to ``b``'s pose and velocity at ``blend_s``: continuous in position and velocity. The result has
-    ``len(a) + len(b)`` frames."""
+    ``len(a) + len(b)`` frames (``b`` is first :func:`resample`d to ``a``'s fps when its rate differs)."""
     if a.joint_names != b.joint_names:
         raise EditError(f"cannot join a motion of {b.robot!r} joints to one of {a.robot!r}")
     blend_s = float(blend_s)
@@ -263,6 +276,8 @@ def concat(a: Motion, b: Motion, blend_s: float = 0.0) -> Motion:
         raise EditError(f"blend {blend_s:g} s: must be >= 0")
     if blend_s > b.duration_s + EPS_S:
         raise EditError(f"blend {blend_s:g} s is longer than the motion joined ({b.duration_s:.3f} s)")
+    if a.fps > 0 and b.fps > 0 and abs(a.fps - b.fps) > 1e-9:
+        b = resample(b, a.fps)
     dt = _dt(a)
     ta = _rel(a)
     tb = _rel(b) + ta[-1] + dt

@@ -194,8 +194,7 @@ def expand(
     program: Program, library: ClipLibrary, robot: Any, path: str | Path = "<program>"
 ) -> tuple[Motion, list[str]]:
     """One motion playing the whole program (see the module docstring) and notes (e.g. a speed-up slowed to the
-    velocity limits). The clips must share one frame rate's worth of sense: each is resampled to the first's
-    fps by :func:`ops.speed` when it differs."""
+    velocity limits). A clip at another frame rate than the first is resampled to the first's."""
     motions = validate(program, library, robot, path)
     notes: list[str] = []
     out: Motion | None = None
@@ -209,10 +208,7 @@ def expand(
         m = motions[k]
         k += 1
         if m.fps != fps:
-            m = ops.speed(
-                Motion(t=m.t, q=m.q, joint_names=m.joint_names, fps=fps, robot=m.robot, mode=m.mode,
-                       stability=m.stability, com=m.com, source=m.source), 1.0, robot,
-            ).motion  # fmt: skip
+            m = ops.resample(m, fps)
         if s.mirror:
             m = ops.mirror(m, robot)
         if s.speed != 1.0:
