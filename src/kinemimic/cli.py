@@ -30,9 +30,11 @@ COMMAND_MODULES: tuple[str, ...] = (
     "run",
     "record",
     "play",
+    "edit",
     "virtual_robot",
     "voice",
     "bench",
+    "studio",
 )
 
 BAD_INPUT = (InputFormatError, ConfigError, MissingExtraError, RobotProfileError)

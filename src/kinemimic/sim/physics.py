@@ -11,6 +11,7 @@ corners within a few millimetres of the floor (steadier than contact points, whi
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -31,14 +32,13 @@ NEAR_FLOOR_M = 0.004
 
 
 def _hull(points: FloatArray) -> FloatArray:
-    """Convex hull (k, 2) counter-clockwise of 2-D points (monotone chain)."""
-    pts = np.unique(np.round(points, 9), axis=0)
+    """Convex hull (k, 2) counter-clockwise of 2-D points (monotone chain; plain floats: a few points a tick)."""
+    pts = sorted({(x, y) for x, y in np.round(np.asarray(points, dtype=np.float64)[:, :2], 9).tolist()})
     if len(pts) <= 2:
-        return pts
-    pts = pts[np.lexsort((pts[:, 1], pts[:, 0]))]
+        return np.array(pts, dtype=np.float64).reshape(-1, 2)
 
-    def half(seq: FloatArray) -> list[FloatArray]:
-        out: list[FloatArray] = []
+    def half(seq: list[tuple[float, float]]) -> list[tuple[float, float]]:
+        out: list[tuple[float, float]] = []
         for p in seq:
             while len(out) >= 2:
                 a, b = out[-2], out[-1]
@@ -50,7 +50,7 @@ def _hull(points: FloatArray) -> FloatArray:
 
     lower = half(pts)
     upper = half(pts[::-1])
-    return np.array(lower[:-1] + upper[:-1])
+    return np.array(lower[:-1] + upper[:-1], dtype=np.float64)
 
 
 def signed_distance(point: FloatArray, hull: FloatArray) -> float:
@@ -59,17 +59,22 @@ def signed_distance(point: FloatArray, hull: FloatArray) -> float:
         return -np.inf
     if len(hull) == 1:
         return -float(np.linalg.norm(point - hull[0]))
-    a = hull
-    b = np.roll(hull, -1, axis=0)
-    ab = b - a
-    ap = point - a
-    t = np.clip(np.sum(ap * ab, 1) / np.maximum(np.sum(ab * ab, 1), 1e-12), 0, 1)
-    d = np.linalg.norm(ap - t[:, None] * ab, axis=1).min()
-    if len(hull) == 2:
-        return -float(d)
-    cross = ab[:, 0] * ap[:, 1] - ab[:, 1] * ap[:, 0]
-    inside = np.all(cross >= -1e-12)
-    return float(d if inside else -d)
+    px, py = float(point[0]), float(point[1])
+    verts = np.asarray(hull, dtype=np.float64).tolist()
+    k = len(verts)
+    d = math.inf
+    inside = True
+    for i in range(k):  # plain floats: a hull has a few vertices, and this runs every tick
+        ax, ay = verts[i]
+        bx, by = verts[(i + 1) % k]
+        abx, aby, apx, apy = bx - ax, by - ay, px - ax, py - ay
+        t = min(max((apx * abx + apy * aby) / max(abx * abx + aby * aby, 1e-12), 0.0), 1.0)
+        ex, ey = apx - t * abx, apy - t * aby
+        d = min(d, math.sqrt(ex * ex + ey * ey))
+        inside = inside and abx * apy - aby * apx >= -1e-12
+    if k == 2:
+        return -d
+    return d if inside else -d
 
 
 @dataclass
@@ -120,10 +125,14 @@ class Simulation:
         self.seed = seed
         self.substeps = max(1, int(round(CONTROL_DT / self.model.opt.timestep)))
         self._sole_geoms = self._find_sole_geoms()
+        self._sole_geoms_arr = np.asarray(self._sole_geoms, dtype=np.int64)
+        self._corner_signs = np.array([[sx, sy, -1.0] for sx in (-1, 1) for sy in (-1, 1)])
         m = self.model
         foot_bodies = {int(m.geom_bodyid[g]) for g in self._sole_geoms}
         self._floor_geoms = {g for g in range(m.ngeom) if m.geom_bodyid[g] == 0}
         self._body_geoms = {g for g in range(m.ngeom) if m.geom_bodyid[g] not in foot_bodies | {0}}
+        self._is_floor = np.isin(np.arange(m.ngeom), list(self._floor_geoms))
+        self._is_body = np.isin(np.arange(m.ngeom), list(self._body_geoms))
         self._sole_body = {k: int(m.site_bodyid[robot.sites[k]]) for k in ("l_sole", "r_sole")}
         self.intended_tilt = 0.0
         self.intended_height: float | None = None
@@ -157,14 +166,14 @@ class Simulation:
         self.time = 0.0
 
     def _corners(self) -> FloatArray:
+        """The bottom corners (4 per sole box) in the world frame, (4 k, 3)."""
+        if not self._sole_geoms:
+            return np.zeros((0, 3))
         m, d = self.model, self.data
-        out = []
-        signs = np.array([[sx, sy, -1.0] for sx in (-1, 1) for sy in (-1, 1)])
-        for g in self._sole_geoms:
-            half = m.geom_size[g]
-            local = signs * half
-            out.append(d.geom_xpos[g] + local @ d.geom_xmat[g].reshape(3, 3).T)
-        return np.concatenate(out) if out else np.zeros((0, 3))
+        g = self._sole_geoms_arr
+        local = self._corner_signs[None, :, :] * m.geom_size[g][:, None, :]  # (k, 4, 3)
+        R = d.geom_xmat[g].reshape(-1, 3, 3)
+        return (d.geom_xpos[g][:, None, :] + np.einsum("gcj,gij->gci", local, R)).reshape(-1, 3)
 
     def command(self, q: FloatArray) -> None:
         """Servo targets ``q`` (n,) rad; each servo settles off by its backlash offset."""
@@ -190,14 +199,11 @@ class Simulation:
     def body_on_floor(self) -> bool:
         """True when a geom other than the feet touches the floor."""
         d = self.data
-        for i in range(d.ncon):
-            c = d.contact[i]
-            g1, g2 = int(c.geom1), int(c.geom2)
-            if (g1 in self._floor_geoms and g2 in self._body_geoms) or (
-                g2 in self._floor_geoms and g1 in self._body_geoms
-            ):
-                return True
-        return False
+        if d.ncon == 0:
+            return False
+        g = d.contact.geom[: d.ncon]  # (ncon, 2), one array read rather than a struct per contact
+        floor, body = self._is_floor[g], self._is_body[g]
+        return bool(np.any((floor[:, 0] & body[:, 1]) | (floor[:, 1] & body[:, 0])))
 
     def set_intended_tilt(self, q: FloatArray) -> None:
         """The torso tilt (rad) and height (m) that pose ``q`` implies with its lower sole flat on the floor."""
