@@ -26,6 +26,8 @@ COMMAND_MODULES: tuple[str, ...] = (
     "demo",
     "retarget",
     "simulate",
+    "export",
+    "import_bag",
     "calibrate",
     "run",
     "record",

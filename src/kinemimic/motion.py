@@ -2,7 +2,10 @@
 
 The motion file is a ``.npz`` with ``t`` (T,) float64 s, ``q`` (T, n) float64 rad, ``joint_names`` (n,) str,
 ``fps``, ``robot``, ``mode``, ``stability`` (T,) int8 (0 stable, 1 at the limit, 2 corrected), ``com`` (T, 3) m in
-the robot frame, ``source`` str and ``format_version``. No pickle: every array is a plain dtype.
+the robot frame, ``source`` str and ``format_version``; optionally the operator's skeleton the motion came
+from, ``skeleton`` (T, 20, 3) float64 m in the sensor's camera frame (Kinect SDK joint order,
+:mod:`kinemimic.skeleton`) with ``skeleton_state`` (T, 20) int8 (0 not tracked, 1 inferred, 2 tracked); files
+without them load as before. No pickle: every array is a plain dtype.
 """
 
 from __future__ import annotations
@@ -67,7 +70,8 @@ class JointCommand:
 
 @dataclass(frozen=True)
 class Motion:
-    """A motion of one robot: ``t`` (T,) s, ``q`` (T, n) rad, per-frame ``stability`` (T,) and ``com`` (T, 3)."""
+    """A motion of one robot: ``t`` (T,) s, ``q`` (T, n) rad, per-frame ``stability`` (T,) and ``com`` (T, 3);
+    ``skeleton`` (T, 20, 3) m camera frame and ``skeleton_state`` (T, 20) the source skeleton, or None."""
 
     t: FloatArray
     q: FloatArray
@@ -79,6 +83,8 @@ class Motion:
     com: FloatArray | None = None
     source: str = ""
     meta: dict[str, Any] = field(default_factory=dict)
+    skeleton: FloatArray | None = None
+    skeleton_state: NDArray[np.int8] | None = None
 
     def __post_init__(self) -> None:
         t = np.asarray(self.t, dtype=np.float64)
@@ -98,6 +104,18 @@ class Motion:
         object.__setattr__(self, "stability", _ro(st, np.int8))
         object.__setattr__(self, "com", _ro(com))
         object.__setattr__(self, "fps", float(self.fps))
+        if self.skeleton is not None:
+            sk = np.asarray(self.skeleton, np.float64)
+            ss = np.full(sk.shape[:2], 2, np.int8) if self.skeleton_state is None else self.skeleton_state
+            ss = np.asarray(ss, np.int8)
+            if sk.shape != (T, 20, 3) or ss.shape != (T, 20):
+                raise ValueError(
+                    f"Motion: skeleton must be ({T}, 20, 3) and skeleton_state ({T}, 20); got {sk.shape}, {ss.shape}"
+                )
+            object.__setattr__(self, "skeleton", _ro(sk))
+            object.__setattr__(self, "skeleton_state", _ro(ss, np.int8))
+        elif self.skeleton_state is not None:
+            raise ValueError("Motion: skeleton_state given without skeleton")
 
     def __len__(self) -> int:
         return int(self.t.shape[0])
@@ -131,6 +149,8 @@ class Motion:
             com=self.com,
             source=self.source,
             meta=self.meta,
+            skeleton=self.skeleton,
+            skeleton_state=self.skeleton_state,
         )
         fields.update(kw)
         return Motion(**fields)
@@ -140,7 +160,10 @@ class Motion:
         rel = self.t - self.t[0]
         m = (rel >= start_s) & (rel <= (np.inf if end_s is None else end_s))
         t = self.t[m]
-        return self._with(t=t - t[0] if len(t) else t, q=self.q[m], stability=self.stability[m], com=self.com[m])
+        sk = {} if self.skeleton is None else {"skeleton": self.skeleton[m], "skeleton_state": self.skeleton_state[m]}
+        return self._with(
+            t=t - t[0] if len(t) else t, q=self.q[m], stability=self.stability[m], com=self.com[m], **sk
+        )
 
     def speed(self, factor: float) -> Motion:
         """Played ``factor`` times faster (2 = twice as fast)."""
@@ -154,7 +177,14 @@ class Motion:
             raise ValueError("cannot concatenate motions of different joints")
         dt = 1.0 / self.fps
         t2 = other.t - other.t[0] + self.t[-1] + dt
+        sk: dict[str, Any] = {"skeleton": None, "skeleton_state": None}  # kept only where both carry one
+        if self.skeleton is not None and other.skeleton is not None:
+            sk = {
+                "skeleton": np.concatenate([self.skeleton, other.skeleton]),
+                "skeleton_state": np.concatenate([self.skeleton_state, other.skeleton_state]),
+            }
         return self._with(
+            **sk,
             t=np.concatenate([self.t, t2]),
             q=np.concatenate([self.q, other.q]),
             stability=np.concatenate([self.stability, other.stability]),
@@ -178,6 +208,9 @@ class Motion:
     def save(self, path: str | Path) -> Path:
         """Write the ``.npz`` motion file atomically (a temporary name renamed into place)."""
         path = Path(path)
+        extra: dict[str, Any] = {}
+        if self.skeleton is not None:
+            extra = {"skeleton": self.skeleton, "skeleton_state": self.skeleton_state}
         with atomic_path(path, suffix=".npz") as tmp:
             with tmp.open("wb") as fh:
                 np.savez_compressed(
@@ -193,6 +226,7 @@ class Motion:
                     com=self.com,
                     source=np.array(self.source),
                     meta=np.array(json.dumps(self.meta)),
+                    **extra,
                 )
         return path
 
@@ -237,6 +271,8 @@ class Motion:
                 com=data.get("com"),
                 source=str(data.get("source", "")),
                 meta=meta,
+                skeleton=data.get("skeleton"),
+                skeleton_state=data.get("skeleton_state"),
             )
         except ValueError as exc:
             raise InputFormatError(path, None, str(exc)) from None
