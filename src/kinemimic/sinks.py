@@ -86,7 +86,7 @@ DEFAULT_BAUD = 115200
 #: Frames that may wait for a busy link (80 ms at 50 Hz): enough for a late tick's catch-up burst; on a link
 #: slower than the command rate it is also the extra lag, so a slow link may want ``backlog=1``.
 DEFAULT_BACKLOG = 4
-_USAGE = "serial:DEVICE[?protocol=P&baud=B], sim[?seed=N&imu=1&backlash=0], file:OUT.npz or null"
+_USAGE = "serial:DEVICE[?protocol=P&baud=B], sim[?seed=N&imu=1&backlash=0], file:OUT.npz, foxglove[:PORT] or null"
 
 
 def calibration_array(calibration: Calibration | ArrayLike | None, robot: RobotModel) -> FloatArray | None:
@@ -600,6 +600,10 @@ def parse_sink(
     A malformed spec raises a one-line :class:`ConfigError` naming it (an unknown protocol lists the valid
     ones). A serial device that cannot be opened yet is not an error: the sink retries in the background.
     """
+    if spec.strip().partition(":")[0].lower() == "foxglove":  # the live Foxglove view: kinemimic.ros2.live
+        from kinemimic.ros2.live import make_sink
+
+        return make_sink(spec, spec.strip().partition(":")[2].strip(), robot, clock)
     kind, target, opt = _split(spec)
     if kind == "serial":
         if not target:

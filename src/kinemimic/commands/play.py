@@ -241,7 +241,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         action="append",
         required=True,
         metavar="K",
-        help="serial:DEVICE[?protocol=P&baud=B], sim, file:OUT.npz or null (repeatable)",
+        help="serial:DEVICE[?protocol=P&baud=B], sim, file:OUT.npz, foxglove[:PORT] or null (repeatable)",
     )
     p.add_argument("--speed", type=float, default=1.0, help="play X times faster (default 1)")
     p.add_argument("--loop", action="store_true", help="start over at the end (until Ctrl-C or --duration)")

@@ -143,7 +143,14 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     add_live_options(p)
-    p.add_argument("-o", "--output", required=True, metavar="OUT.npz", help="the motion file to write")
+    p.add_argument(
+        "-o",
+        "--output",
+        required=True,
+        metavar="OUT.npz",
+        help="the motion file to write (.mcap or a name without an extension: a ROS 2 bag)",
+    )
+    p.add_argument("--keep-skeleton", action="store_true", help="keep the operator's skeleton in the motion file")
     p.add_argument("--duration", type=float, metavar="SEC", help="record SEC seconds (after the countdown)")
     p.add_argument(
         "--countdown",
@@ -157,7 +164,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         action="append",
         default=[],
         metavar="K",
-        help="also drive a robot while recording (serial:..., sim, null; repeatable)",
+        help="also drive a robot while recording (serial:..., sim, foxglove[:PORT], null; repeatable)",
     )
     p.add_argument("--voice", action="store_true", help="spoken commands too (needs kinemimic[voice])")
     p.add_argument("--json", action="store_true", help="print one JSON summary on stdout")
@@ -184,8 +191,15 @@ def run(args: argparse.Namespace) -> int:
     from kinemimic.sources.live import parse_source
 
     out = Path(args.output)
-    if out.suffix.lower() != ".npz":
-        raise ConfigError(f"-o {args.output}: the motion file must end in .npz")
+    bag = out.suffix.lower() == ".mcap" or out.suffix == ""  # a ROS 2 bag (kinemimic.ros2)
+    if out.suffix.lower() != ".npz" and not bag:
+        raise ConfigError(f"-o {args.output}: the motion file must end in .npz (or .mcap, or a bag folder name)")
+    if bag and out.suffix == "" and out.exists():
+        raise ConfigError(f"-o {args.output}: exists already; a rosbag2 folder is not overwritten")
+    if bag:
+        from kinemimic.ros2.messages import typestore
+
+        typestore()  # the ros extra is there before anything is recorded
     if out.is_dir():
         raise ConfigError(f"-o {args.output}: is a directory")
     if not args.countdown >= 0:
@@ -199,12 +213,18 @@ def run(args: argparse.Namespace) -> int:
     clock = MonotonicClock()
     source = parse_source(args.source, clock=clock)
     recorder = MotionRecorder(robot, settings.rate_hz, mode=pipeline.mode, source=args.source)
+    if args.keep_skeleton or bag:
+        from kinemimic.runtime.skeleton_tap import SkeletonKeeper
+
+        recorder = SkeletonKeeper(recorder)
     sinks: list[Any] = []
     keys = voice = None
     started = False
     try:
         sinks = build_sinks(args.sink, robot, calibration, clock, pipeline.mode, args.source)
-        rt = Runtime(pipeline, source, [], clock=clock, settings=settings)
+        from kinemimic.runtime.skeleton_tap import tap_skeletons
+
+        rt = Runtime(tap_skeletons(pipeline, [recorder, *sinks]), source, [], clock=clock, settings=settings)
         keys = RecordKeys.for_stdin(rt.commands, on_command=lambda c: print(f"[{c}]", file=sys.stderr, flush=True))
         interactive = keys is not None
         gate = RecordingGate(
@@ -236,7 +256,12 @@ def run(args: argparse.Namespace) -> int:
         raise KinemimicError(
             f"nothing was recorded (the run ended by {result.reason} before the recording started); nothing written"
         )
-    motion.save(out)
+    if bag:
+        from kinemimic.ros2 import write_bag
+
+        write_bag(motion, robot, out)
+    else:
+        motion.save(out)
     sink_errors(sinks)
     reports = [sink_report(s) for s in sinks]
     summary = {

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -19,7 +20,15 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         description="Retarget a Kinect-style recording onto the robot and write a motion file.",
     )
     p.add_argument("input", help="recording: MSRC-12 .csv, UTKinect joints_*.txt, MSR Action3D, BVH")
-    p.add_argument("-o", "--output", help="motion file to write (.npz; .csv exports CSV) (default: INPUT.npz)")
+    p.add_argument(
+        "-o",
+        "--output",
+        help="motion file to write (.npz; .csv exports CSV; .mcap or a name without an extension a ROS 2 bag) "
+        "(default: INPUT.npz)",
+    )
+    p.add_argument(
+        "--keep-skeleton", action="store_true", help="keep the source skeleton in the motion file (bags always do)"
+    )
     p.add_argument("--format", help="input format (default: detected from the content)")
     p.add_argument("--csv", metavar="FILE", help="also export the motion as CSV (degrees)")
     p.add_argument("--json", action="store_true", help="print a JSON summary on stdout")
@@ -38,10 +47,18 @@ def run(args: argparse.Namespace) -> int:
     res = pipe.run(seq)
     fid = fidelity(robot, res.positions_used, res.motion.q, settings.mode, mask=res.tracked)
     out = Path(args.output) if args.output else Path(args.input).with_suffix(".npz")
+    motion = res.motion
+    bag = out.suffix.lower() == ".mcap" or out.suffix == ""
+    if args.keep_skeleton or bag:
+        motion = replace(motion, skeleton=seq.positions, skeleton_state=seq.state)
     if out.suffix.lower() == ".csv":
         res.motion.to_csv(out)
+    elif bag:
+        from kinemimic.ros2 import write_bag
+
+        write_bag(motion, robot, out)
     else:
-        res.motion.save(out)
+        motion.save(out)
     if args.csv:
         res.motion.to_csv(args.csv)
     summary = {

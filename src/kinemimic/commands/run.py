@@ -19,8 +19,8 @@ DESCRIPTION = """\
 Live imitation: skeletons from a source drive the robot through the whole pipeline at 50 Hz (absolute
 deadlines), to one or more sinks. Sources: file:REC[?loop=1], camera:INDEX, video:PATH, udp:[HOST:]PORT.
 Sinks: serial:DEVICE[?protocol=native|ssc32|maestro|dynamixel&baud=B], sim[?seed=N&imu=1], file:OUT.npz,
-null. On a terminal, keys send commands: s stop, g go, o off, n next operator, m mirror, v show.
-Ctrl-C (or SIGTERM) ends the run in the robot's safe standing pose.
+foxglove[:PORT] (a live view in the Foxglove app), null. On a terminal, keys send commands: s stop, g go,
+o off, n next operator, m mirror, v show. Ctrl-C (or SIGTERM) ends the run in the robot's safe standing pose.
 """
 
 
@@ -204,6 +204,8 @@ def describe_sinks(reports: Sequence[dict[str, Any]]) -> list[str]:
         elif kind == "sim":
             state = f"FELL at {r['fall_time_s']:.2f} s" if r["fell"] else "stayed on its feet"
             lines.append(f"  sim: {state} (max tilt {r['max_tilt_deg']:.1f} deg, {r['steps']} steps)")
+        elif kind == "foxglove":
+            lines.append(f"  foxglove {r['url']}: {r['published']} of {r['commands']} commands published")
         elif kind == "file":
             written = "" if r["written"] else " NOT written"
             lines.append(f"  file {r['path']}: {r['frames']} frames{written}")
@@ -229,7 +231,8 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         action="append",
         required=True,
         metavar="K",
-        help="serial:DEVICE[?protocol=P&baud=B], sim[?seed=N&imu=1], file:OUT.npz or null (repeat for several)",
+        help="serial:DEVICE[?protocol=P&baud=B], sim[?seed=N&imu=1], file:OUT.npz, foxglove[:PORT] or null "
+        "(repeat for several)",
     )
     p.add_argument("--duration", type=float, metavar="SEC", help="end after SEC seconds (default: run on)")
     p.add_argument("--voice", action="store_true", help="spoken commands too (needs kinemimic[voice])")
@@ -256,7 +259,10 @@ def run(args: argparse.Namespace) -> int:
     started = False  # from rt.run on, the runtime closes the source and the sinks
     try:
         sinks = build_sinks(args.sink, robot, calibration, clock, pipeline.mode, args.source)
-        rt = Runtime(with_imu_feedback(pipeline, sinks), source, sinks, clock=clock, settings=settings)
+        from kinemimic.runtime.skeleton_tap import tap_skeletons
+
+        pipe = tap_skeletons(with_imu_feedback(pipeline, sinks), sinks)  # the skeletons to the sinks that show them
+        rt = Runtime(pipe, source, sinks, clock=clock, settings=settings)
         if args.voice:
             voice = start_voice(rt.commands)
         keys = KeyboardCommands.for_stdin(

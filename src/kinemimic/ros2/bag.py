@@ -129,9 +129,7 @@ def write_bag(motion: Motion, robot: RobotModel, out: str | Path, start_s: float
 # ---------------------------------------------------------------------------------------------------- reading
 
 
-def read_motion(
-    path: str | Path, robot: RobotModel, topic: str = M.JOINT_STATES, mode: str = "show"
-) -> Motion:
+def read_motion(path: str | Path, robot: RobotModel, topic: str = M.JOINT_STATES, mode: str = "show") -> Motion:
     """The ``sensor_msgs/msg/JointState`` stream on ``topic`` of the bag at ``path`` (an ``.mcap`` file or a
     rosbag2 folder) as a motion of ``robot``: ``t`` from the header stamps (the log times where stamps are
     all zero), from 0; a message naming only some joints updates those (a frame is kept once every joint
@@ -217,4 +215,3 @@ def read_motion(
         t=t, q=q, joint_names=robot.joint_names, fps=fps, robot=robot.name, mode=mode, com=com,
         source=str(path), meta={"kind": "rosbag2", "topic": topic, "start_ns": int(ns[0])},
     )  # fmt: skip
-
