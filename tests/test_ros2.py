@@ -82,15 +82,30 @@ def test_joint_states_read_back_equal_the_motion(exported: dict[str, Path], robo
     np.testing.assert_allclose(qd, np.gradient(motion.q, motion.t, axis=0), atol=1e-9)
 
 
+def _rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """``v`` (3,) rotated by the unit quaternion ``q`` (x, y, z, w)."""
+    u, w = q[:3], q[3]
+    return v + 2.0 * np.cross(u, np.cross(u, v) + w * v)
+
+
+def _qmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton product of quaternions (x, y, z, w)."""
+    (ax, ay, az, aw), (bx, by, bz, bw) = a, b
+    return np.array([
+        aw * bx + ax * bw + ay * bz - az * by,
+        aw * by - ax * bz + ay * bw + az * bx,
+        aw * bz + ax * by - ay * bx + az * bw,
+        aw * bw - ax * bx - ay * by - az * bz,
+    ])  # fmt: skip
+
+
 def _compose(chain: list[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
     """Position of the last frame of ``chain`` (translation (3,), quaternion x y z w per link) in the first."""
-    from scipy.spatial.transform import Rotation
-
-    R = Rotation.identity()
+    R = np.array([0.0, 0.0, 0.0, 1.0])
     p = np.zeros(3)
     for t, q in chain:
-        p = p + R.apply(t)
-        R = R * Rotation.from_quat(q)
+        p = p + _rotate(R, t)
+        R = _qmul(R, q)
     return p
 
 
@@ -106,7 +121,6 @@ def _tf(ts: object) -> tuple[str, str, np.ndarray, np.ndarray]:
 
 @pytest.mark.slow
 def test_tf_of_the_hands_equals_forward_kinematics(exported: dict[str, Path], robot: RobotModel) -> None:
-    pytest.importorskip("scipy")
     motion = Motion.load(exported["npz"])
     static = read_topic(exported["mcap"], "/tf_static")
     assert len(static) == 1
@@ -184,9 +198,9 @@ def test_mcap_passes_the_mcap_librarys_validation(exported: dict[str, Path]) -> 
     assert counts["/joint_states"] == counts["/tf"] == n and counts["/tf_static"] == 1
     assert set(topics) >= {"/joint_states", "/tf", "/tf_static", "/kinemimic/skeleton", "/kinemimic/balance/com"}
     # the folder form: metadata.yaml beside the MCAP, as ros2 bag record leaves it
-    import yaml
+    from ruamel.yaml import YAML
 
-    meta = yaml.safe_load((exported["folder"] / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    meta = YAML(typ="safe").load((exported["folder"] / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
     assert meta["storage_identifier"] == "mcap"
     assert all((exported["folder"] / f).is_file() for f in meta["relative_file_paths"])
     assert {t["topic_metadata"]["name"]: t["message_count"] for t in meta["topics_with_message_count"]} == counts
@@ -436,3 +450,23 @@ def test_old_motion_files_load_without_a_skeleton(tmp_path: Path, robot: RobotMo
     with pytest.raises(ValueError, match="skeleton"):
         Motion(t=t, q=m.q, joint_names=m.joint_names, fps=50.0, robot=m.robot, skeleton=sk[:3])
 
+
+@pytest.mark.slow
+def test_retarget_and_record_write_bags(shared: Path, tmp_path: Path, robot: RobotModel) -> None:
+    rec = shared / "data" / "msrc12" / RECORDING
+    assert main(["retarget", str(rec), "-o", str(tmp_path / "r.mcap")]) == 0
+    assert main(["retarget", str(rec), "-o", str(tmp_path / "r.npz")]) == 0
+    motion = Motion.load(tmp_path / "r.npz")
+    assert motion.skeleton is None  # kept only when asked (or in a bag)
+    js = read_topic(tmp_path / "r.mcap", "/joint_states")
+    np.testing.assert_array_equal(np.array([m.position for _, m in js]), motion.q)  # type: ignore[attr-defined]
+    assert len(read_topic(tmp_path / "r.mcap", "/kinemimic/skeleton")) == len(motion)
+    for out in ("live.npz", "live.mcap"):
+        argv = ["record", "--source", f"file:{rec}", "-o", str(tmp_path / out), "--operator", "first",
+                "--countdown", "2", "--duration", "1", "--keep-skeleton"]  # fmt: skip
+        assert main(argv) == 0
+    live = Motion.load(tmp_path / "live.npz")
+    assert live.skeleton is not None and live.skeleton_state is not None
+    assert live.skeleton.shape == (len(live), 20, 3) and (live.skeleton_state == 2).any()
+    back = read_topic(tmp_path / "live.mcap", "/joint_states")
+    assert 0 < len(back) <= 51 and len(read_topic(tmp_path / "live.mcap", "/kinemimic/skeleton")) == len(back)
