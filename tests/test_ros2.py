@@ -134,16 +134,34 @@ def test_tf_of_the_hands_equals_forward_kinematics(exported: dict[str, Path], ro
         assert all(stamp_ns(ts) == t_ns for ts in msg.transforms)  # type: ignore[attr-defined]
         links.update(fixed)
         q = motion.q[i]
-        soles = np.array([robot.site("l_sole", q), robot.site("r_sole", q)])
-        lift = np.array([0.0, 0.0, -soles[:, 2].min()])  # the lower sole on the floor
+        root = robot.model.body(robot.root_body).name
+        assert links[root][0] == "world"
         for hand in ("l_hand", "r_hand"):
-            chain, frame = [], hand
-            while frame != "world":  # walk the tree up to the floor frame
-                parent, t, rq = links[frame]
-                chain.append((t, rq))
-                frame = parent
-            p = _compose(chain[::-1])
-            np.testing.assert_allclose(p, robot.site(hand, q) + lift, atol=1e-9)
+            # down the tree from the root body: the robot frame of kinemimic's forward kinematics
+            assert np.allclose(_compose(_chain(links, hand, root)), robot.site(hand, q), atol=1e-9)
+        # and the robot stands on the floor: its lower sole at z = 0, flat
+        soles = {k: _compose(_chain(links, k, "world")) for k in ("l_sole", "r_sole")}
+        low = min(soles, key=lambda k: soles[k][2])
+        assert abs(soles[low][2]) < 1e-9
+        up = _rotate(_orientation(_chain(links, low, "world")), np.array([0.0, 0.0, 1.0]))
+        np.testing.assert_allclose(up, [0.0, 0.0, 1.0], atol=1e-9)
+
+
+def _chain(links: dict, frame: str, top: str) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The transforms from ``top`` down to ``frame`` (walking the tree up from ``frame``)."""
+    chain = []
+    while frame != top:
+        parent, t, rq = links[frame]
+        chain.append((t, rq))
+        frame = parent
+    return chain[::-1]
+
+
+def _orientation(chain: list[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
+    R = np.array([0.0, 0.0, 0.0, 1.0])
+    for _, q in chain:
+        R = _qmul(R, q)
+    return R
 
 
 @pytest.mark.slow
@@ -162,11 +180,15 @@ def test_skeleton_and_balance_topics(exported: dict[str, Path], robot: RobotMode
     support = read_topic(exported["mcap"], "/kinemimic/balance/support")
     assert len(com) == len(margin) == len(support) == len(motion)
     c = np.array([[m.point.x, m.point.y, m.point.z] for _, m in com])  # type: ignore[attr-defined]
-    # the COM by the model's masses at each pose, lifted with the robot onto the floor
-    want = np.array([robot.com(q) for q in motion.q[::50]])
-    lift = np.array([-min(robot.site("l_sole", q)[2], robot.site("r_sole", q)[2]) for q in motion.q[::50]])
-    want[:, 2] += lift
-    np.testing.assert_allclose(c[::50], want, atol=1e-9)
+    tf = read_topic(exported["mcap"], "/tf")
+    root = robot.model.body(robot.root_body).name
+    for i in range(0, len(motion), 50):
+        ts = next(x for x in tf[i][1].transforms if x.child_frame_id == root)  # type: ignore[attr-defined]
+        _, _, t, rq = _tf(ts)
+        inv = rq * np.array([-1.0, -1.0, -1.0, 1.0])
+        # the COM by the model's masses at the pose, in the robot (root) frame
+        np.testing.assert_allclose(_rotate(inv, c[i] - t), robot.com(motion.q[i]), atol=1e-9)
+    assert np.median([m.data for _, m in margin]) > 0  # type: ignore[attr-defined]  # balanced: inside
     assert {int(m.data) for _, m in support} <= {0, 1, 2}  # type: ignore[attr-defined]
     desc = read_topic(exported["mcap"], "/robot_description")
     assert len(desc) == 1 and "<robot" in desc[0][1].data  # type: ignore[attr-defined]

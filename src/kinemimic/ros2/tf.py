@@ -4,16 +4,17 @@ Frame tree (names are the MJCF's body names; the floor frame is :data:`FLOOR_FRA
 
     world ─► <root body> (pelvis, base_link, ...) ─► child bodies ... ─► sites (l_hand, r_hand, l_sole, ...)
 
-The root body stands upright (no rotation) above the floor origin at the height that puts the lower sole on
-the floor (z = 0): the robot frame of :mod:`kinemimic.robot.model` shifted up by ``base_height_m``, so a
-motion's COM (robot frame) is the floor frame's COM less that height. Each body's transform is given in its
-parent body's frame (what ``/tf`` carries); the profile's sites (``l_hand``, ``r_sole``, ...) are fixed child
-frames of their bodies (``/tf_static``).
+The robot stands as the pose asks: its lower sole (in the robot frame of :mod:`kinemimic.robot.model`, the
+root body's) lies flat on the floor (z = 0), under where it is in the robot frame, with its heading kept; the
+root body's transform in the floor frame carries that placement (the balance stage tilts the robot on its
+ankles, so the root is upright only where the soles are level with it). Each other body's transform is given
+in its parent body's frame (what ``/tf`` carries); the profile's sites (``l_hand``, ``r_sole``, ...) are fixed
+child frames of their bodies (``/tf_static``).
 
-Support and margin are the kinematic ones of the pose on the floor: a sole is down when it is within
-:data:`SUPPORT_TOLERANCE_M` of the lower one; the margin (m, positive inside) is the distance from the COM's
-vertical projection to the edge of the convex hull of the down soles (rectangles of the profile's sole half
-length and width around the sole sites).
+Support and margin are the kinematic ones of the pose on the floor: the lower sole is down, the other when
+all its corners are within :data:`SUPPORT_TOLERANCE_M` of the floor; the margin (m, positive inside) is the
+distance from the COM's vertical projection to the edge of the convex hull of the down soles (rectangles of
+the profile's sole half length and width around the sole sites).
 """
 
 from __future__ import annotations
@@ -92,7 +93,7 @@ class FramePoses:
     """One pose of the robot on the floor.
 
     ``translation`` (B, 3) m and ``rotation`` (B, 4) w x y z of each body frame in its parent's frame (the
-    order and names of :attr:`RobotFrames.frames`); ``base_height_m`` the root above the floor; ``com_floor``
+    order and names of :attr:`RobotFrames.frames`); ``base_height_m`` the root's origin above the floor; ``com_floor``
     (3,) m; ``support`` 0 double / 1 left / 2 right; ``margin_m``; ``polygon`` (k, 2) m the support hull in the
     floor frame (z = 0)."""
 
@@ -152,34 +153,36 @@ class RobotFrames:
         """The bodies' transforms, COM, support and margin at joint angles ``q_rad`` (n,) rad."""
         r, d = self.robot, self._data
         d.qpos[:] = r.qpos(np.asarray(q_rad, np.float64))
-        mujoco.mj_kinematics(r.model, d)
+        mujoco.mj_kinematics(r.model, d)  # the robot frame: the root at the origin, upright
         sole_p = d.site_xpos[list(self._sole_ids)]
-        h = float(-sole_p[:, 2].min())
-        xpos = d.xpos.copy()
-        xpos[:, 2] += h
-        xpos[0] = 0.0
-        xquat = d.xquat.copy()
-        xquat[0] = (1.0, 0.0, 0.0, 0.0)
+        low = int(np.argmin(sole_p[:, 2]))
+        R_rs = d.site_xmat[self._sole_ids[low]].reshape(3, 3)
+        yaw = float(np.arctan2(R_rs[1, 0], R_rs[0, 0]))
+        c, s_ = np.cos(yaw), np.sin(yaw)
+        R_ws = np.array([[c, -s_, 0.0], [s_, c, 0.0], [0.0, 0.0, 1.0]])  # the sole flat, its heading kept
+        R_wr = R_ws @ R_rs.T
+        p_wr = np.array([sole_p[low, 0], sole_p[low, 1], 0.0]) - R_wr @ sole_p[low]
         b, p = self.body_ids, self.parent_ids
-        qp_inv = quat_conj(xquat[p])
-        rel = xpos[b] - xpos[p]
-        # rotate rel into the parent frame: R_p^T rel
-        Rp = d.xmat[p].reshape(-1, 3, 3).copy()
-        Rp[p == 0] = np.eye(3)
-        trans = np.einsum("bji,bj->bi", Rp, rel)
-        rot = quat_mul(qp_inv, xquat[b])
+        xquat = d.xquat.copy()
+        rel = d.xpos[b] - d.xpos[p]
+        trans = np.einsum("bji,bj->bi", d.xmat[p].reshape(-1, 3, 3), rel)  # R_parent^T (x_b - x_parent)
+        rot = quat_mul(quat_conj(xquat[p]), xquat[b])
+        root = p == 0  # the root in the floor frame
+        q_wr = np.empty(4)
+        mujoco.mju_mat2Quat(q_wr, R_wr.reshape(-1))
+        trans[root] = R_wr @ d.xpos[b[root]][0] + p_wr
+        rot[root] = quat_mul(q_wr, xquat[b[root]][0])
         rot /= np.linalg.norm(rot, axis=1, keepdims=True)
-        com = (self._mass[:, None] * d.xipos).sum(0) / self._mass.sum()
-        com = com + np.array([0.0, 0.0, h])
+        com_r = (self._mass[:, None] * d.xipos).sum(0) / self._mass.sum()
+        com = R_wr @ com_r + p_wr
         down = []
         pts = []
         for k, sid in enumerate(self._sole_ids):
-            z = float(sole_p[k, 2] + h)
-            if z <= SUPPORT_TOLERANCE_M:
+            corners = (d.site_xpos[sid] + self._corners @ d.site_xmat[sid].reshape(3, 3).T) @ R_wr.T + p_wr
+            if k == low or corners[:, 2].max() <= SUPPORT_TOLERANCE_M:
                 down.append(k)
-                c = d.site_xpos[sid] + self._corners @ d.site_xmat[sid].reshape(3, 3).T
-                pts.append(c[:, :2])
+                pts.append(corners[:, :2])
         support = DOUBLE if len(down) == 2 else (LEFT if down == [0] else RIGHT)
         hull = _hull(np.concatenate(pts))
         margin = _signed_distance(com[:2], hull)
-        return FramePoses(trans, rot, h, com, support, margin, hull)
+        return FramePoses(trans, rot, float(p_wr[2]), com, support, margin, hull)

@@ -1,0 +1,60 @@
+"""Export speed of ROS 2 bags: real recordings retargeted, then written as MCAP bags (``kinemimic.ros2``).
+
+Run: ``python benchmarks/bench_bag.py [--robot mbot] [--files F.csv ...] [--repeat 2]``.
+
+For each MSRC-12 recording (default three), the motion (with its source skeleton, so every topic is written)
+is written as one ``.mcap`` ``--repeat`` times to a temporary folder; prints frames, messages, bytes and
+frames per second of each write (the best of the repeats), and the total.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import tempfile
+import time
+from pathlib import Path
+
+
+def main(argv: list[str] | None = None) -> int:
+    from kinemimic.pipeline import Pipeline
+    from kinemimic.robot import RobotModel
+    from kinemimic.ros2 import write_bag
+    from kinemimic.shared import shared_dir
+    from kinemimic.sources import load
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--robot", default="mbot")
+    ap.add_argument("--files", nargs="+", default=["P1_2_3_p08.csv", "P3_2_6A_p11.csv", "P2_1_1A_p12.csv"])
+    ap.add_argument("--repeat", type=int, default=2)
+    args = ap.parse_args(argv)
+    shared = shared_dir()
+    if shared is None:
+        raise SystemExit("needs the shared data folder (KINEMIMIC_SHARED)")
+    robot = RobotModel.load(args.robot)
+    pipe = Pipeline(robot)
+    frames = 0
+    seconds = 0.0
+    with tempfile.TemporaryDirectory() as tmp:
+        for name in args.files:
+            seq = load(shared / "data" / "msrc12" / name)
+            motion = pipe.run(seq).motion
+            motion = dataclasses.replace(motion, skeleton=seq.positions, skeleton_state=seq.state)
+            best = float("inf")
+            for k in range(args.repeat):
+                out = Path(tmp) / f"{Path(name).stem}_{k}.mcap"
+                c0 = time.perf_counter()
+                info = write_bag(motion, robot, out)
+                best = min(best, time.perf_counter() - c0)
+            frames += len(motion)
+            seconds += best
+            print(
+                f"{name}: {len(motion)} frames, {sum(info['messages'].values())} messages, "
+                f"{out.stat().st_size / 1e6:.1f} MB, {best:.2f} s: {len(motion) / best:.0f} frames/s"
+            )
+    print(f"total: {frames} frames in {seconds:.2f} s: {frames / seconds:.0f} frames/s ({args.robot})")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
