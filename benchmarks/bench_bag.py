@@ -3,8 +3,9 @@
 Run: ``python benchmarks/bench_bag.py [--robot mbot] [--files F.csv ...] [--repeat 2]``.
 
 For each MSRC-12 recording (default three), the motion (with its source skeleton, so every topic is written)
-is written as one ``.mcap`` ``--repeat`` times to a temporary folder; prints frames, messages, bytes and
-frames per second of each write (the best of the repeats), and the total.
+is written as one ``.mcap`` ``--repeat`` times to a temporary folder; prints frames, messages, bytes, and
+frames per second of wall time and of this process's CPU time (the best of the repeats; on a shared machine
+the CPU figure is the steadier one), and the totals.
 """
 
 from __future__ import annotations
@@ -34,25 +35,31 @@ def main(argv: list[str] | None = None) -> int:
     robot = RobotModel.load(args.robot)
     pipe = Pipeline(robot)
     frames = 0
-    seconds = 0.0
+    seconds = cpu_seconds = 0.0
     with tempfile.TemporaryDirectory() as tmp:
         for name in args.files:
             seq = load(shared / "data" / "msrc12" / name)
             motion = pipe.run(seq).motion
             motion = dataclasses.replace(motion, skeleton=seq.positions, skeleton_state=seq.state)
-            best = float("inf")
+            best = best_cpu = float("inf")
             for k in range(args.repeat):
                 out = Path(tmp) / f"{Path(name).stem}_{k}.mcap"
-                c0 = time.perf_counter()
+                c0, p0 = time.perf_counter(), time.process_time()
                 info = write_bag(motion, robot, out)
                 best = min(best, time.perf_counter() - c0)
+                best_cpu = min(best_cpu, time.process_time() - p0)
             frames += len(motion)
             seconds += best
+            cpu_seconds += best_cpu
             print(
                 f"{name}: {len(motion)} frames, {sum(info['messages'].values())} messages, "
-                f"{out.stat().st_size / 1e6:.1f} MB, {best:.2f} s: {len(motion) / best:.0f} frames/s"
+                f"{out.stat().st_size / 1e6:.1f} MB, {best:.2f} s ({best_cpu:.2f} s CPU): "
+                f"{len(motion) / best:.0f} frames/s ({len(motion) / best_cpu:.0f} per CPU second)"
             )
-    print(f"total: {frames} frames in {seconds:.2f} s: {frames / seconds:.0f} frames/s ({args.robot})")
+    print(
+        f"total: {frames} frames in {seconds:.2f} s ({cpu_seconds:.2f} s CPU): {frames / seconds:.0f} frames/s "
+        f"({frames / cpu_seconds:.0f} per CPU second), {args.robot}"
+    )
     return 0
 
 

@@ -27,6 +27,7 @@ facing the robot's forward.
 
 from __future__ import annotations
 
+import struct
 from collections.abc import Sequence
 from typing import Any
 
@@ -69,6 +70,37 @@ TOPICS: dict[str, tuple[str, bool]] = {
     STABILITY: ("std_msgs/msg/UInt8", False),
     POLYGON: ("geometry_msgs/msg/PolygonStamped", False),
 }
+
+
+def _cdr_string(text: str) -> bytes:
+    """A CDR string without its alignment: uint32 length (with the NUL), the UTF-8 bytes, NUL."""
+    b = text.encode() + b"\0"
+    return struct.pack("<I", len(b)) + b
+
+
+class TFWriter:
+    """``tf2_msgs/msg/TFMessage`` to CDR (little endian) for fixed (parent, child) frame pairs, written
+    directly: the type store's generic serialiser builds an object per transform, this packs numbers."""
+
+    def __init__(self, pairs: Sequence[tuple[str, str]]) -> None:
+        self.pairs = [(_cdr_string(parent), _cdr_string(child)) for parent, child in pairs]
+
+    def write(self, t_ns: int, translation: FloatArray, rotation_wxyz: FloatArray) -> bytes:
+        """``translation`` (k, 3) m and ``rotation_wxyz`` (k, 4) of the pairs, all stamped ``t_ns``."""
+        out = bytearray(b"\x00\x01\x00\x00")  # CDR little endian; offsets below count from after it
+        out += struct.pack("<I", len(self.pairs))
+        stamp = struct.pack("<iI", int(t_ns // 1_000_000_000), int(t_ns % 1_000_000_000))
+        xyzw = np.asarray(rotation_wxyz, np.float64)[:, [1, 2, 3, 0]]
+        tr = np.asarray(translation, np.float64)
+        for k, (parent, child) in enumerate(self.pairs):
+            out += b"\0" * (-(len(out) - 4) % 4)
+            out += stamp
+            out += parent
+            out += b"\0" * (-(len(out) - 4) % 4)
+            out += child
+            out += b"\0" * (-(len(out) - 4) % 8)
+            out += tr[k].tobytes() + xyzw[k].tobytes()
+        return bytes(out)
 
 
 def typestore() -> Any:
@@ -128,6 +160,7 @@ class Ros2Encoder:
         self._CompressedImage = T["sensor_msgs/msg/CompressedImage"]
         self._MeshFile = T["visualization_msgs/msg/MeshFile"]
         self.names = list(robot.joint_names)
+        self._tf_writer = TFWriter([(parent, child) for child, parent in self.frames.frames])
 
     # ----------------------------------------------------------------------------------------------- pieces
 
@@ -194,15 +227,11 @@ class Ros2Encoder:
         """The messages of one frame at ``t_ns`` (ns): joint states, ``/tf``, the balance topics and, with a
         ``skeleton`` (20, 3) m camera frame, the skeleton markers."""
         pose = self.frames.poses(q)
-        tfs = [
-            self._ts(t_ns, parent, child, pose.translation[i], pose.rotation[i])
-            for i, (child, parent) in enumerate(self.frames.frames)
-        ]
         c = pose.com_floor
         poly = [self._Point32(x=float(x), y=float(y), z=0.0) for x, y in pose.polygon]
         out = [
             (JOINT_STATES, self.joint_state(t_ns, q, qd)),
-            (TF, self.serialize(self._TF(transforms=tfs), TF)),
+            (TF, self._tf_writer.write(t_ns, pose.translation, pose.rotation)),
             (
                 COM,
                 self.serialize(
