@@ -399,7 +399,7 @@ def test_live_sink_publishes_the_loops_commands_and_a_stalled_viewer_costs_nothi
         stalled.close()
     st = rt.stats()
     assert st["missed_ticks"] == 0
-    assert fox.report()["errors"] == 0 and fox.published + fox.replaced == len(sent.commands)
+    assert fox.report()["errors"] == 0 and fox.published + fox.replaced + fox.unwatched == len(sent.commands)
     by_stamp = {fox.stamp_ns(c.t): c for c in sent.commands}
     js = [(t, m) for topic, t, m in viewer.received if topic == "/joint_states"]
     assert js, "the viewer got no joint states"

@@ -7,7 +7,8 @@ bag, CDR-encoded with ``ros2msg`` schemas): ``/joint_states``, ``/tf``, the latc
 run has skeletons) and ``/kinemimic/balance/*``, stamped with the wall clock at each command's tick.
 
 ``send`` never blocks the loop: it puts the command in a one-slot mailbox (latest wins; a command replaced
-before it was published counts in ``replaced``) and a publisher thread encodes and logs it. The server keeps a
+before it was published counts in ``replaced``) and a publisher thread encodes and logs it (nothing is encoded
+while no viewer subscribes: ``unwatched``). The server keeps a
 bounded backlog per client and drops the oldest data for a client that does not keep up, so a slow or
 stalled viewer costs the loop nothing.
 """
@@ -88,6 +89,7 @@ class FoxgloveSink:
         self.published = 0
         self.replaced = 0
         self.errors = 0
+        self.unwatched = 0
         self._lock = threading.Lock()
         self._wake = threading.Event()
         self._slot: tuple[JointCommand, Skeleton | None] | None = None
@@ -166,6 +168,9 @@ class FoxgloveSink:
                 self._static_pending.set()
         if first:
             self._static_pending.set()
+        if not any(ch.has_sinks() for ch in self._channels.values()):
+            self.unwatched += 1  # nobody subscribed: nothing to encode
+            return
         for topic, data in self.encoder.frame(stamp, q, qd, int(cmd.stability), P, S):
             self._log(topic, data, stamp)
         self.published += 1
@@ -195,6 +200,7 @@ class FoxgloveSink:
             "commands": self.commands,
             "published": self.published,
             "replaced": self.replaced,
+            "unwatched": self.unwatched,
             "errors": self.errors,
         }
 
