@@ -376,13 +376,14 @@ def test_live_sink_publishes_the_loops_commands_and_a_stalled_viewer_costs_nothi
 
     clock = WorkClock()
     seq = load(shared / "data" / "msrc12" / RECORDING)
-    frames = [(i / 30.0, [s]) for i, s in enumerate(list(seq)[:150])]  # 5 s of the recording, as it arrives
     fox = FoxgloveSink(robot, 0, clock=clock)
     viewer, stalled = _Viewer(fox.port), _Viewer(fox.port, stall=True)
     try:
         assert viewer.subscribed.wait(10) and stalled.subscribed.wait(10)
         assert viewer.subprotocol == "foxglove.sdk.v1"
         time.sleep(0.5)  # the server has taken the subscriptions
+        t0 = clock.now()  # 5 s of the recording, as it arrives from now on
+        frames = [(t0 + i / 30.0, [s]) for i, s in enumerate(list(seq)[:150])]
         sent = ListSink(clock)
         sinks = [fox, sent]
         rt = Runtime(
