@@ -191,7 +191,17 @@ def test_skeleton_and_balance_topics(exported: dict[str, Path], robot: RobotMode
     assert np.median([m.data for _, m in margin]) > 0  # type: ignore[attr-defined]  # balanced: inside
     assert {int(m.data) for _, m in support} <= {0, 1, 2}  # type: ignore[attr-defined]
     desc = read_topic(exported["mcap"], "/robot_description")
-    assert len(desc) == 1 and "<robot" in desc[0][1].data  # type: ignore[attr-defined]
+    assert len(desc) == 1
+    import xml.etree.ElementTree as ET
+
+    urdf = ET.fromstring(desc[0][1].data)  # type: ignore[attr-defined]
+    links = {e.get("name") for e in urdf.iter("link")}
+    frames = {ts.child_frame_id for ts in tf[0][1].transforms}  # type: ignore[attr-defined]
+    assert frames <= links  # the description draws on the /tf frames
+    revolute = {e.get("name") for e in urdf.iter("joint") if e.get("type") == "revolute"}
+    assert revolute == set(robot.joint_names)  # and names the /joint_states joints
+    children = [e.find("child").get("link") for e in urdf.iter("joint")]  # type: ignore[union-attr]
+    assert len(children) == len(set(children)) == len(links) - 1  # a tree: one root, one parent each
 
 
 @pytest.mark.slow
