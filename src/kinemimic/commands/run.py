@@ -205,7 +205,8 @@ def describe_sinks(reports: Sequence[dict[str, Any]]) -> list[str]:
             state = f"FELL at {r['fall_time_s']:.2f} s" if r["fell"] else "stayed on its feet"
             lines.append(f"  sim: {state} (max tilt {r['max_tilt_deg']:.1f} deg, {r['steps']} steps)")
         elif kind == "foxglove":
-            lines.append(f"  foxglove {r['url']}: {r['published']} of {r['commands']} commands published")
+            idle = f", {r['unwatched']} while no viewer was subscribed" if r.get("unwatched") else ""
+            lines.append(f"  foxglove {r['url']}: {r['published']} of {r['commands']} commands published{idle}")
         elif kind == "file":
             written = "" if r["written"] else " NOT written"
             lines.append(f"  file {r['path']}: {r['frames']} frames{written}")
