@@ -114,15 +114,15 @@ def typestore() -> Any:
 
 def camera_placement(positions: FloatArray, state: NDArray[np.int8]) -> FloatArray:
     """Where the ``camera`` frame's origin sits in the floor frame (3,) m, for skeletons ``positions``
-    (T, 20, 3) with ``state`` (T, 20): the operator's median hip centre beside the robot, the lowest feet
-    (2nd percentile over the tracked frames) on the floor."""
+    (T, 20, 3) with ``state`` (T, 20): the operator's median hip centre beside the robot, the lower foot on the
+    floor (the median over the tracked frames of the lowest foot or ankle)."""
     P = np.asarray(positions, np.float64).reshape(-1, 20, 3)
     ok = np.asarray(state).reshape(-1, 20)[:, int(Joint.HIP_CENTER)] > 0
     if not ok.any():
         return np.array([0.0, OPERATOR_OFFSET_Y_M, 0.0])
     c = R_FLOOR_CAMERA @ np.median(P[ok, int(Joint.HIP_CENTER)], axis=0)
     feet = P[ok][:, [int(Joint.FOOT_LEFT), int(Joint.FOOT_RIGHT), int(Joint.ANKLE_LEFT), int(Joint.ANKLE_RIGHT)]]
-    floor = float(np.percentile(feet[..., 1].min(axis=1), 2))
+    floor = float(np.median(feet[..., 1].min(axis=1)))
     return np.array([-c[0], OPERATOR_OFFSET_Y_M - c[1], -floor])
 
 
