@@ -14,6 +14,7 @@ spec                                        sink
                                             (:class:`~kinemimic.pipeline.ImuFeedback`)
 ``file:OUT.npz``                            :class:`FileSink`: the commands recorded as a
                                             :class:`~kinemimic.motion.Motion`, written atomically on close
+``foxglove[:PORT]``                          the live Foxglove view (:mod:`kinemimic.ros2.live`)
 ``null``                                    :class:`~kinemimic.sinks.NullSink`: discards them
 =========================================== ==============================================================
 
@@ -52,7 +53,7 @@ _OPTIONS: dict[str, tuple[str, ...]] = {
     "file": (),
     "null": (),
 }
-_USAGE = "serial:DEVICE[?protocol=P&baud=B], sim[?seed=N&imu=1&backlash=0], file:OUT.npz or null"
+_USAGE = "serial:DEVICE[?protocol=P&baud=B], sim[?seed=N&imu=1&backlash=0], file:OUT.npz, foxglove[:PORT] or null"
 
 
 def _split(spec: str) -> tuple[str, str, dict[str, str]]:
@@ -93,6 +94,10 @@ def parse_sink(
     A malformed spec raises a one-line :class:`ConfigError` naming it (an unknown protocol lists the valid
     ones). A serial device that cannot be opened yet is not an error: the sink retries in the background.
     """
+    if spec.strip().partition(":")[0].lower() == "foxglove":  # the live Foxglove view: kinemimic.ros2.live
+        from kinemimic.ros2.live import make_sink
+
+        return make_sink(spec, spec.strip().partition(":")[2].strip(), robot, clock)
     kind, target, opt = _split(spec)
     if kind == "serial":
         if not target:
