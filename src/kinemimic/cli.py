@@ -33,6 +33,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "virtual_robot",
     "voice",
     "bench",
+    "batch",
 )
 
 BAD_INPUT = (InputFormatError, ConfigError, MissingExtraError, RobotProfileError)

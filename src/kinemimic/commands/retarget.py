@@ -5,11 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-import numpy as np
-
 from kinemimic.commands._common import add_pipeline, add_robot, emit_json, load_robot, pipeline_settings
-from kinemimic.metrics import fidelity
-from kinemimic.pipeline import Pipeline
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
@@ -18,48 +14,28 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         help="a recording to a motion file (.npz, or .csv)",
         description="Retarget a Kinect-style recording onto the robot and write a motion file.",
     )
-    p.add_argument("input", help="recording: MSRC-12 .csv, UTKinect joints_*.txt, MSR Action3D, BVH")
+    p.add_argument("input", help="recording: MSRC-12 .csv, UTKinect joints_*.txt, MSR Action3D, BVH, NTU RGB+D .skeleton, N-UCLA .json")
     p.add_argument("-o", "--output", help="motion file to write (.npz; .csv exports CSV) (default: INPUT.npz)")
     p.add_argument("--format", help="input format (default: detected from the content)")
     p.add_argument("--csv", metavar="FILE", help="also export the motion as CSV (degrees)")
     p.add_argument("--json", action="store_true", help="print a JSON summary on stdout")
+    p.add_argument(
+        "--body", metavar="ID|INDEX", help="which body of a multi-body recording (NTU RGB+D; default: the operator rule)"
+    )
     add_robot(p)
     add_pipeline(p)
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    from kinemimic.sources import load
+    from kinemimic.batch.work import retarget_file
 
     settings = pipeline_settings(args)
     robot = load_robot(args)
-    seq = load(args.input, args.format)
-    pipe = Pipeline(robot, settings)
-    res = pipe.run(seq)
-    fid = fidelity(robot, res.positions_used, res.motion.q, settings.mode, mask=res.tracked)
     out = Path(args.output) if args.output else Path(args.input).with_suffix(".npz")
-    if out.suffix.lower() == ".csv":
-        res.motion.to_csv(out)
-    else:
-        res.motion.save(out)
-    if args.csv:
-        res.motion.to_csv(args.csv)
-    summary = {
-        "output": str(out),
-        "frames": len(res.motion),
-        "fps": round(res.motion.fps, 3),
-        "robot": robot.name,
-        "mode": settings.mode,
-        "balance": settings.balance.enabled,
-        "joint_names": list(robot.joint_names),
-        "fidelity_deg": fid.summary(),
-        "limit_hits": res.limit_hits,
-        "outliers_rejected": res.outliers_rejected,
-        "ms_per_frame": round(res.ms_per_frame, 4),
-        "stability": {
-            n: int(np.sum(res.motion.stability == i)) for i, n in enumerate(("stable", "limit", "corrected"))
-        },
-    }
+    outcome = retarget_file(args.input, out, robot, settings, args.format, args.body, args.csv)
+    res = outcome.result
+    summary = outcome.summary
     if args.json:
         emit_json(summary)
     else:

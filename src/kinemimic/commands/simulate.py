@@ -20,7 +20,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 
 
 def run(args: argparse.Namespace) -> int:
-    from kinemimic.sim import simulate_motion
+    from kinemimic.batch.work import simulate_file
 
     motion = Motion.load(args.motion)
     robot = (
@@ -38,11 +38,10 @@ def run(args: argparse.Namespace) -> int:
         writer = VideoWriter(args.video, robot)
         callback = writer.frame
     try:
-        rep = simulate_motion(motion, robot, seed=args.seed, frame_callback=callback)
+        s = simulate_file(motion, robot, seed=args.seed, frame_callback=callback).summary
     finally:
         if writer is not None:
             writer.close()
-    s = rep.summary()
     if args.json:
         emit_json(s)
     else:

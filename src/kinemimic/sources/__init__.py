@@ -7,7 +7,11 @@ sensor; right-handed). Formats:
 - ``"msrc12"``: MSRC-12 gesture ``.csv`` (+ ``.tagstream`` gesture marks), :mod:`.msrc12`;
 - ``"utkinect"``: UTKinect-Action3D ``joints_sNN_eMM.txt`` (+ ``actionLabel.txt``), :mod:`.utkinect`;
 - ``"msr_action3d"``: MSR Action3D ``aAA_sSS_eEE_skeleton3D.txt``, :mod:`.msr_action3d`;
-- ``"bvh"``: Biovision hierarchy motion capture, :mod:`.bvh`.
+- ``"bvh"``: Biovision hierarchy motion capture, :mod:`.bvh`;
+- ``"ntu_rgbd"``: NTU RGB+D ``.skeleton`` (Kinect v2, 25 joints, several bodies), :mod:`.ntu_rgbd`;
+- ``"nw_ucla"``: Northwestern-UCLA ``all_sqe`` JSON, :mod:`.nw_ucla`.
+
+Each format's joints map onto the 20 Kinect v1 joints by a table of :mod:`.joint_map`.
 
 Broken input always raises :class:`~kinemimic.errors.InputFormatError` with the 1-based line at fault
 (``None`` when the file as a whole is at fault: missing, empty, unknown format).
@@ -29,7 +33,7 @@ from kinemimic.skeleton import SkeletonSequence
 __all__ = ["FORMATS", "detect_format", "load", "load_segments", "read_lines", "parse_table"]
 
 #: The formats :func:`load` reads.
-FORMATS: tuple[str, ...] = ("msrc12", "utkinect", "msr_action3d", "bvh")
+FORMATS: tuple[str, ...] = ("msrc12", "utkinect", "msr_action3d", "bvh", "ntu_rgbd", "nw_ucla")
 
 #: Column counts of the whitespace-separated numeric formats, as found on their first data line.
 _MSRC12_COLUMNS = 1 + 20 * 4
@@ -176,7 +180,9 @@ def detect_format(path: str | Path) -> str:
     - ``HIERARCHY`` first: ``"bvh"``;
     - numeric lines of 81 values (timestamp + 20 x (x y z w)): ``"msrc12"``;
     - numeric lines of 61 values (frame id + 20 x (x y z)): ``"utkinect"``;
-    - numeric lines of 4 values (x y z confidence): ``"msr_action3d"``.
+    - numeric lines of 4 values (x y z confidence): ``"msr_action3d"``;
+    - a first line of one integer (the frame count): ``"ntu_rgbd"``;
+    - a JSON object with ``"skeletons"`` near its start: ``"nw_ucla"``.
 
     Raises InputFormatError (naming the file) for anything else.
     """
@@ -185,6 +191,12 @@ def detect_format(path: str | Path) -> str:
     first_no, first = head[0]
     if first.lstrip("\ufeff").strip().upper().startswith("HIERARCHY"):
         return "bvh"
+    if first.lstrip("\ufeff").lstrip().startswith("{"):
+        if '"skeletons"' in first:
+            return "nw_ucla"
+        raise InputFormatError(p, first_no, "unknown format: a JSON object without 'skeletons' (N-UCLA)")
+    if first.strip().isdigit():
+        return "ntu_rgbd"
     counts = set()
     for lineno, text in head:
         tokens = text.split()
@@ -209,6 +221,10 @@ def detect_format(path: str | Path) -> str:
     )
 
 
+#: Readers registered by module name (a new format: its name in FORMATS and a line here).
+_READERS_LATE = {"ntu_rgbd": "ntu_rgbd", "nw_ucla": "nw_ucla"}
+
+
 def load(path: str | Path, format: str | None = None, **options: object) -> SkeletonSequence:
     """Read a recording into a :class:`SkeletonSequence` (camera frame, metres, seconds, Kinect joint order).
 
@@ -225,7 +241,10 @@ def load(path: str | Path, format: str | None = None, **options: object) -> Skel
     elif fmt == "bvh":
         from kinemimic.sources import bvh as reader
     else:
-        raise InputFormatError(path, None, f"unknown format {fmt!r}; known: {', '.join(FORMATS)}")
+        reader = _READERS_LATE.get(fmt)
+        if reader is None:
+            raise InputFormatError(path, None, f"unknown format {fmt!r}; known: {', '.join(FORMATS)}")
+        reader = __import__(f"kinemimic.sources.{reader}", fromlist=["load"])
     return reader.load(path, **options)  # type: ignore[arg-type]
 
 

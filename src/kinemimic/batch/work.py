@@ -1,0 +1,128 @@
+"""The per-file work that ``retarget``, ``simulate`` and ``batch`` share: one recording to one motion, one
+motion through physics.
+
+Nothing here imports Dask: the commands call these functions directly, ``batch`` calls them on its workers.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from kinemimic.errors import ConfigError
+from kinemimic.metrics import fidelity
+from kinemimic.motion import Motion
+from kinemimic.pipeline import Pipeline, PipelineResult, PipelineSettings
+from kinemimic.robot.model import RobotModel
+
+__all__ = ["MULTI_BODY_FORMATS", "RetargetOutcome", "SimOutcome", "retarget_file", "simulate_file"]
+
+#: Formats with several bodies per frame, where ``body`` chooses one.
+MULTI_BODY_FORMATS = ("ntu_rgbd",)
+
+
+@dataclass
+class RetargetOutcome:
+    """``summary``: the dict ``retarget --json`` prints; ``result`` the pipeline's; ``seconds`` of work
+    (reading, retargeting, writing)."""
+
+    summary: dict[str, Any]
+    result: PipelineResult
+    seconds: float
+
+
+@dataclass
+class SimOutcome:
+    """``summary``: the dict ``simulate --json`` prints; ``self_collision_ticks``: control ticks with a contact
+    between two of the robot's own geoms (None when not counted); ``seconds`` of physics."""
+
+    summary: dict[str, Any]
+    self_collision_ticks: int | None
+    seconds: float
+
+
+def retarget_file(
+    input: str | Path,
+    output: str | Path,
+    robot: RobotModel,
+    settings: PipelineSettings,
+    format: str | None = None,
+    body: int | str | None = None,
+    csv: str | Path | None = None,
+) -> RetargetOutcome:
+    """Read ``input`` (any format :func:`kinemimic.sources.load` reads; ``body`` for multi-body formats),
+    retarget it onto ``robot`` and write the motion to ``output`` (``.npz``, or ``.csv``; atomically), and
+    ``csv`` too when given."""
+    from kinemimic.sources import detect_format, load
+
+    t0 = time.perf_counter()
+    fmt = detect_format(input) if format is None else format
+    options: dict[str, Any] = {}
+    if body is not None:
+        if fmt not in MULTI_BODY_FORMATS:
+            raise ConfigError(f"--body {body}: {input} is {fmt}, one body per file (--body is for NTU RGB+D)")
+        options["body"] = body
+    seq = load(input, fmt, **options)
+    pipe = Pipeline(robot, settings)
+    res = pipe.run(seq)
+    fid = fidelity(robot, res.positions_used, res.motion.q, settings.mode, mask=res.tracked)
+    out = Path(output)
+    if out.suffix.lower() == ".csv":
+        res.motion.to_csv(out)
+    else:
+        res.motion.save(out)
+    if csv:
+        res.motion.to_csv(csv)
+    summary = {
+        "output": str(out),
+        "frames": len(res.motion),
+        "fps": round(res.motion.fps, 3),
+        "robot": robot.name,
+        "mode": settings.mode,
+        "balance": settings.balance.enabled,
+        "joint_names": list(robot.joint_names),
+        "fidelity_deg": fid.summary(),
+        "limit_hits": res.limit_hits,
+        "outliers_rejected": res.outliers_rejected,
+        "ms_per_frame": round(res.ms_per_frame, 4),
+        "stability": {
+            n: int(np.sum(res.motion.stability == i)) for i, n in enumerate(("stable", "limit", "corrected"))
+        },
+    }
+    return RetargetOutcome(summary, res, time.perf_counter() - t0)
+
+
+def simulate_file(
+    motion: Motion,
+    robot: RobotModel,
+    seed: int = 0,
+    frame_callback: Any = None,
+    count_self_collisions: bool = False,
+) -> SimOutcome:
+    """Replay ``motion`` on ``robot`` in MuJoCo physics (:func:`kinemimic.sim.simulate_motion`);
+    ``frame_callback(sim, t)`` after each control tick; ``count_self_collisions`` counts the ticks with a
+    contact between two geoms of the robot itself."""
+    from kinemimic.sim import simulate_motion
+
+    t0 = time.perf_counter()
+    callback = frame_callback
+    counter: list[int] = [0]
+    if count_self_collisions:
+        own = np.asarray(robot.model.geom_bodyid) != 0
+
+        def callback(sim: Any, t: float) -> None:
+            d = sim.data
+            for i in range(d.ncon):
+                c = d.contact[i]
+                if own[c.geom1] and own[c.geom2]:
+                    counter[0] += 1
+                    break
+            if frame_callback is not None:
+                frame_callback(sim, t)
+
+    rep = simulate_motion(motion, robot, seed=seed, frame_callback=callback)
+    return SimOutcome(rep.summary(), counter[0] if count_self_collisions else None, time.perf_counter() - t0)
