@@ -164,7 +164,7 @@ def run_batch(
         for mode in modes:
             settings = _settings_for(options, robot, mode)
             for p, rel in files:
-                job = Job(str(p), rel, rel.split("/", 1)[0] if "/" in rel else "", robot, mode)
+                job = Job(str(p.resolve()), rel, rel.split("/", 1)[0] if "/" in rel else "", robot, mode)
                 jobs.append((job, job_key(hashes[str(p)], settings)))
     rows: dict[int, dict[str, Any]] = {}
     todo: list[tuple[int, Job, str]] = []
@@ -214,6 +214,7 @@ def run_batch(
             client.close()
             if cluster is not None:
                 cluster.close()
+        sweep_temporaries(out)  # what a worker lost mid-job left behind
     ordered = [rows[i] for i in sorted(rows)]
     for r in ordered:
         for c in ROW_COLUMNS:

@@ -14,13 +14,16 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         help="a recording to a motion file (.npz, or .csv)",
         description="Retarget a Kinect-style recording onto the robot and write a motion file.",
     )
-    p.add_argument("input", help="recording: MSRC-12 .csv, UTKinect joints_*.txt, MSR Action3D, BVH, NTU RGB+D .skeleton, N-UCLA .json")
+    p.add_argument(
+        "input",
+        help="recording: MSRC-12 .csv, UTKinect joints_*.txt, MSR Action3D, BVH, NTU RGB+D .skeleton, N-UCLA .json",
+    )
     p.add_argument("-o", "--output", help="motion file to write (.npz; .csv exports CSV) (default: INPUT.npz)")
     p.add_argument("--format", help="input format (default: detected from the content)")
     p.add_argument("--csv", metavar="FILE", help="also export the motion as CSV (degrees)")
     p.add_argument("--json", action="store_true", help="print a JSON summary on stdout")
     p.add_argument(
-        "--body", metavar="ID|INDEX", help="which body of a multi-body recording (NTU RGB+D; default: the operator rule)"
+        "--body", metavar="ID|INDEX", help="which body of a multi-body recording (NTU RGB+D; default: operator rule)"
     )
     add_robot(p)
     add_pipeline(p)

@@ -192,8 +192,9 @@ def detect_format(path: str | Path) -> str:
     if first.lstrip("\ufeff").strip().upper().startswith("HIERARCHY"):
         return "bvh"
     if first.lstrip("\ufeff").lstrip().startswith("{"):
-        if '"skeletons"' in first:
-            return "nw_ucla"
+        with p.open("rb") as f:
+            if b'"skeletons"' in f.read(1 << 16):
+                return "nw_ucla"
         raise InputFormatError(p, first_no, "unknown format: a JSON object without 'skeletons' (N-UCLA)")
     if first.strip().isdigit():
         return "ntu_rgbd"
