@@ -21,9 +21,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     )
     p.add_argument("inputs", nargs="+", metavar="INPUT", help="recording files, folders (searched), globs")
     p.add_argument("--out", required=True, metavar="DIR", help="output folder")
-    p.add_argument(
-        "--robot", nargs="+", default=["mbot"], metavar="R", help="robots (mbot, op3, or profile paths)"
-    )
+    p.add_argument("--robot", nargs="+", default=["mbot"], metavar="R", help="robots (mbot, op3, or profile paths)")
     p.add_argument("--simulate", action="store_true", help="replay every motion in MuJoCo physics")
     p.add_argument("--seed", type=int, default=0, help="seed of the servo backlash draw in physics")
     p.add_argument("--body", metavar="ID|INDEX", help="which body of multi-body recordings (default: operator rule)")
@@ -68,9 +66,7 @@ def run(args: argparse.Namespace) -> int:
 
     pipeline_settings(argparse.Namespace(**{**options, "mode": modes[0]}))
     try:
-        res = run_batch(
-            args.inputs, args.out, args.robot, modes, options, args.scheduler, args.workers, args.chunk
-        )
+        res = run_batch(args.inputs, args.out, args.robot, modes, options, args.scheduler, args.workers, args.chunk)
     except KeyboardInterrupt:
         print("batch: interrupted; run it again to finish (done jobs are kept)", file=sys.stderr)
         return 130
@@ -83,8 +79,11 @@ def run(args: argparse.Namespace) -> int:
         "wall_s": round(res.wall_s, 3),
         "files": res.files,
         "per_dataset": summary_table(res.rows),
-        "errors": [{"file": r["file"], "robot": r["robot"], "mode": r["mode"], "error": r["error"]}
-                   for r in res.rows if r["status"] != "ok"],  # fmt: skip
+        "errors": [
+            {"file": r["file"], "robot": r["robot"], "mode": r["mode"], "error": r["error"]}
+            for r in res.rows
+            if r["status"] != "ok"
+        ],  # fmt: skip
     }
     if args.json:
         emit_json(summary)

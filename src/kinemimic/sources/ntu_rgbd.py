@@ -85,9 +85,7 @@ def read_bodies(path: str | Path) -> tuple[int, dict[int, tuple[np.ndarray, np.n
                 raise InputFormatError(path, len(lines), f"file ends inside frame {f + 1} (truncated?)")
             info = lines[i].split()
             if len(info) != _INFO_COLUMNS:
-                raise InputFormatError(
-                    path, i + 1, f"body line: expected {_INFO_COLUMNS} values, found {len(info)}"
-                )
+                raise InputFormatError(path, i + 1, f"body line: expected {_INFO_COLUMNS} values, found {len(info)}")
             try:
                 bid = int(info[0])
             except ValueError:
