@@ -34,8 +34,8 @@ _COMPANIONS = ("actionlabel", "readme", "license")
 
 @dataclass(frozen=True)
 class Job:
-    """One recording (``path``; ``rel`` its mirrored path, ``dataset`` the first part of ``rel``) for one
-    ``robot`` in one ``mode``."""
+    """One recording (``path``; ``rel`` its mirrored path; ``dataset`` the first folder below the input folder,
+    or the input folder's name for a recording directly in it) for one ``robot`` in one ``mode``."""
 
     path: str
     rel: str

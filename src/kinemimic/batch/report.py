@@ -79,6 +79,12 @@ def summary_table(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
     return out
 
 
+def _missing(v: Any) -> bool:
+    import pandas as pd
+
+    return v is None or bool(pd.isna(v))
+
+
 def _savefig(fig: Any, path: Path) -> str:
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=90, bbox_inches="tight", format="png")
@@ -143,7 +149,7 @@ def _table_html(records: list[dict[str, Any]], link_col: str | None = None) -> s
         cells = []
         for c in cols:
             v = r[c]
-            text = "" if v is None or (isinstance(v, float) and v != v) else html.escape(str(v))
+            text = "" if _missing(v) else html.escape(str(v))
             if c == link_col and r.get("_link"):
                 text = f'<a href="{html.escape(r["_link"])}">{text}</a>'
             cells.append(f"<td>{text}</td>")
@@ -171,7 +177,7 @@ def write_report(rows: list[dict[str, Any]], out: Path, simulate: bool, worst: i
             "mode": r["mode"],
             "status": r["status"],
             "fidelity_mean_deg": r["fidelity_mean_deg"],
-            "fell": None if r["fell"] is None or r["fell"] != r["fell"] else bool(r["fell"]),
+            "fell": None if _missing(r["fell"]) else bool(r["fell"]),
             "fall_time_s": r["fall_time_s"],
             "com_margin_min_m": r["com_margin_min_m"],
             "error": r["error"],

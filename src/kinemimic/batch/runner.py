@@ -164,7 +164,9 @@ def run_batch(
         for mode in modes:
             settings = _settings_for(options, robot, mode)
             for p, rel in files:
-                job = Job(str(p.resolve()), rel, rel.split("/", 1)[0] if "/" in rel else "", robot, mode)
+                parts = rel.split("/")
+                dataset = parts[1] if len(parts) > 2 else parts[0] if len(parts) > 1 else ""
+                job = Job(str(p.resolve()), rel, dataset, robot, mode)
                 jobs.append((job, job_key(hashes[str(p)], settings)))
     rows: dict[int, dict[str, Any]] = {}
     todo: list[tuple[int, Job, str]] = []

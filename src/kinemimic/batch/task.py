@@ -24,7 +24,7 @@ __all__ = ["ROW_COLUMNS", "run_jobs", "run_one"]
 
 #: Columns of the table, in order.
 ROW_COLUMNS: tuple[str, ...] = (
-    "dataset", "file", "robot", "mode", "status", "error",
+    "dataset", "file", "format", "robot", "mode", "status", "error",
     "frames", "duration_s", "fps",
     "fidelity_mean_deg", "fidelity_p95_deg", "fidelity_upper_arm_mean_deg", "fidelity_forearm_mean_deg",
     "fidelity_thigh_mean_deg", "fidelity_shank_mean_deg", "fidelity_trunk_mean_deg", "fidelity_head_mean_deg",
@@ -78,6 +78,7 @@ def run_one(job: Job, out: Path, options: dict[str, Any], key: str) -> dict[str,
         m = r.result.motion
         row.update(
             status="ok",
+            format=r.format,
             frames=s["frames"],
             duration_s=round(float(m.duration_s), 3),
             fps=s["fps"],

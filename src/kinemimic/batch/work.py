@@ -28,11 +28,12 @@ MULTI_BODY_FORMATS = ("ntu_rgbd",)
 @dataclass
 class RetargetOutcome:
     """``summary``: the dict ``retarget --json`` prints; ``result`` the pipeline's; ``seconds`` of work
-    (reading, retargeting, writing)."""
+    (reading, retargeting, writing); ``format`` the recording's."""
 
     summary: dict[str, Any]
     result: PipelineResult
     seconds: float
+    format: str = ""
 
 
 @dataclass
@@ -93,7 +94,7 @@ def retarget_file(
             n: int(np.sum(res.motion.stability == i)) for i, n in enumerate(("stable", "limit", "corrected"))
         },
     }
-    return RetargetOutcome(summary, res, time.perf_counter() - t0)
+    return RetargetOutcome(summary, res, time.perf_counter() - t0, fmt)
 
 
 def simulate_file(
