@@ -31,7 +31,7 @@ ROW_COLUMNS: tuple[str, ...] = (
     "limit_hits", "outliers_rejected", "ms_per_frame", "frames_stable", "frames_limit", "frames_corrected",
     "fell", "fall_time_s", "com_margin_min_m", "com_margin_p5_m", "max_tilt_deg", "foot_slip_m",
     "self_collision_ticks",
-    "retarget_s", "sim_s", "work_s",
+    "retarget_s", "sim_s", "work_s", "cpu_s",
     "motion", "input", "key", "worker",
 )  # fmt: skip
 
@@ -55,6 +55,7 @@ def run_one(job: Job, out: Path, options: dict[str, Any], key: str) -> dict[str,
     from kinemimic.batch.work import retarget_file, simulate_file
 
     t0 = time.perf_counter()
+    c0 = time.process_time()
     row: dict[str, Any] = {c: None for c in ROW_COLUMNS}
     motion_path = job.motion_path(out)
     row.update(
@@ -115,6 +116,7 @@ def run_one(job: Job, out: Path, options: dict[str, Any], key: str) -> dict[str,
         row["error"] = str(e) if isinstance(e, KinemimicError) else f"{type(e).__name__}: {e}"
         motion_path.unlink(missing_ok=True)
     row["work_s"] = round(time.perf_counter() - t0, 4)
+    row["cpu_s"] = round(time.process_time() - c0, 4)
     write_json(job.record_path(out), row)
     return row
 
