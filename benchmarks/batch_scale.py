@@ -9,8 +9,8 @@ recordings: all of them with ``--per-dataset 0``, else the N shortest of each sh
 Reported per run: wall time (cluster start included, and without it), the sum of the jobs' own work
 seconds, the overhead of the batch over that sum divided by the workers, the speed-up of N workers over
 one, and the share of the workers' time they had a core (the CPU seconds of the jobs over workers x batch
-wall time: below 1 when other processes take the cores); per dataset the mean seconds of retargeting and of physics per job and per second of recording; the
-falls and fidelity table per dataset and robot.
+wall time: below 1 when other processes take the cores); per dataset the mean seconds of retargeting and of
+physics per job and per second of recording; the falls and fidelity table per dataset and robot.
 """
 
 from __future__ import annotations
