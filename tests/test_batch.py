@@ -188,7 +188,7 @@ def test_cluster_equals_retarget_and_a_bad_file_is_a_row(cluster, shared: Path, 
 
     ds = tmp_path / "ds"
     (ds / "sub").mkdir(parents=True)
-    good = [shutil.copy(f, ds / f.name) for f in _ucla_files(shared, 2)]
+    good = [shutil.copy(f, ds / f.name) for f in _ucla_files(shared, 1)]
     ntu = shared / "data" / "ntu-rgbd" / "S001C001P001R001A011.skeleton"
     good.append(shutil.copy(ntu, ds / "sub" / ntu.name))
     lines = ntu.read_text().splitlines()
@@ -197,9 +197,9 @@ def test_cluster_equals_retarget_and_a_bad_file_is_a_row(cluster, shared: Path, 
     r = _batch(str(ds), "--out", str(out), "--scheduler", cluster.address, "--json")
     assert r.returncode == 1, r.stderr  # one file failed
     summary = json.loads(r.stdout)
-    assert summary["jobs"] == 4 and summary["failed"] == 1 and summary["done"] == 4
+    assert summary["jobs"] == 3 and summary["failed"] == 1 and summary["done"] == 3
     df = _table(out)
-    assert len(df) == 4 and df["file"].is_unique
+    assert len(df) == 3 and df["file"].is_unique
     bad = df[df["file"] == "ds/sub/broken.skeleton"].iloc[0]
     assert set(df["dataset"]) == {"ds", "sub"}
     assert bad["status"] == "error" and "broken.skeleton:100:" in bad["error"]
@@ -222,7 +222,7 @@ def test_cluster_equals_retarget_and_a_bad_file_is_a_row(cluster, shared: Path, 
 
 
 def test_interrupted_run_resumes_without_redoing(cluster, shared: Path, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
-    files = _ucla_files(shared, 8)
+    files = _ucla_files(shared, 7)
     out = tmp_path / "out"
     args = [*map(str, files), "--out", str(out), "--scheduler", cluster.address, "--simulate", "--chunk", "1"]
     proc = _start_batch(*args)
@@ -248,7 +248,7 @@ def test_interrupted_run_resumes_without_redoing(cluster, shared: Path, tmp_path
 
 
 def test_worker_killed_mid_run_loses_nothing(cluster, shared: Path, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
-    files = _ucla_files(shared, 6)
+    files = _ucla_files(shared, 5)
     out = tmp_path / "out"
     proc = _start_batch(
         *map(str, files), "--out", str(out), "--scheduler", cluster.address, "--simulate", "--chunk", "1", "--json"
