@@ -149,7 +149,7 @@ def _expect_line(call, path: Path, line: int | None, reason: str | None = None) 
 
 
 def test_formats_tuple() -> None:
-    assert FORMATS == ("msrc12", "utkinect", "msr_action3d", "bvh")
+    assert FORMATS == ("msrc12", "utkinect", "msr_action3d", "bvh", "ntu_rgbd", "nw_ucla")
 
 
 def test_detect_format_from_content(data: Path, tmp_path: Path) -> None:
