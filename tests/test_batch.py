@@ -219,6 +219,40 @@ def test_cluster_equals_retarget_and_a_bad_file_is_a_row(cluster, shared: Path, 
         np.testing.assert_array_equal(mine.q, theirs.q)
         np.testing.assert_array_equal(mine.t, theirs.t)
     _no_temporaries(out / "motions")
+    # A changed recording is done again, nothing else (the failed one stays failed: same input, same settings).
+    changed = Path(good[0])
+    changed.write_text(changed.read_text() + "\n")
+    r = _batch(str(ds), "--out", str(out), "--scheduler", cluster.address, "--json")
+    s = json.loads(r.stdout)
+    assert r.returncode == 1 and s["done"] == 1 and s["reused"] == 2 and s["failed"] == 1
+
+
+def test_discovery_keys_and_progress(shared: Path, tmp_path: Path) -> None:
+    import io
+
+    from kinemimic.batch.jobs import discover, job_key
+    from kinemimic.batch.runner import Progress
+
+    ut = shared / "data" / "utkinect"
+    found = discover([str(ut), str(shared / "data" / "msrc12" / "*.csv")])
+    names = {Path(p).name for p, _ in found}
+    assert "actionLabel.txt" not in names and not any(n.endswith(".tagstream") for n in names)
+    assert (
+        len([n for n in names if n.startswith("joints_")]) == 20 and len([n for n in names if n.endswith(".csv")]) == 24
+    )
+    rels = [rel for _, rel in found]
+    assert all(r.startswith(("utkinect/", "msrc12/")) for r in rels) and len(set(rels)) == len(rels)
+    base = {"robot": "mbot", "mode": "show", "simulate": False}
+    assert job_key("a", base) == job_key("a", dict(base))
+    assert job_key("b", base) != job_key("a", base)
+    assert job_key("a", {**base, "simulate": True}) != job_key("a", base)
+    buf = io.StringIO()
+    prog = Progress(4, stream=buf, every_s=0.0)
+    prog.update(1)
+    prog.update(3, failed=1)
+    lines = buf.getvalue().splitlines()
+    assert lines[0].startswith("batch: 1/4 jobs") and "jobs/s" in lines[0] and "ETA" in lines[0]
+    assert lines[-1].startswith("batch: 4/4 jobs, 1 failed")
 
 
 def test_interrupted_run_resumes_without_redoing(cluster, shared: Path, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
