@@ -254,6 +254,16 @@ def test_discovery_keys_and_progress(shared: Path, tmp_path: Path) -> None:
     assert lines[0].startswith("batch: 1/4 jobs") and "jobs/s" in lines[0] and "ETA" in lines[0]
     assert lines[-1].startswith("batch: 4/4 jobs, 1 failed")
 
+    class Tty(io.StringIO):
+        def isatty(self) -> bool:
+            return True
+
+    tty = Tty()
+    bar = Progress(4, stream=tty)
+    bar.update(4)
+    bar.close()
+    assert "4/4" in tty.getvalue() and "job/s" in tty.getvalue() and "\r" in tty.getvalue()  # a bar, redrawn
+
 
 def test_interrupted_run_resumes_without_redoing(cluster, shared: Path, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
     files = _ucla_files(shared, 7)

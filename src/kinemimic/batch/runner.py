@@ -63,7 +63,12 @@ class Progress:
             try:
                 from tqdm import tqdm
 
-                self._bar = tqdm(total=total, file=self.stream, unit="job", dynamic_ncols=True)
+                try:
+                    cols = os.get_terminal_size(self.stream.fileno()).columns
+                except (OSError, ValueError, AttributeError):
+                    cols = 0
+                wide = {"dynamic_ncols": True} if cols > 0 else {"ncols": 100}  # a pty of size 0 x 0: still a bar
+                self._bar = tqdm(total=total, file=self.stream, unit="job", **wide)
             except ImportError:
                 self._bar = None
 
