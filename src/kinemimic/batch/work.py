@@ -19,7 +19,14 @@ from kinemimic.motion import Motion
 from kinemimic.pipeline import Pipeline, PipelineResult, PipelineSettings
 from kinemimic.robot.model import RobotModel
 
-__all__ = ["MULTI_BODY_FORMATS", "RetargetOutcome", "SimOutcome", "retarget_file", "simulate_file"]
+__all__ = [
+    "MULTI_BODY_FORMATS",
+    "RetargetOutcome",
+    "SimOutcome",
+    "retarget_file",
+    "self_collision_possible",
+    "simulate_file",
+]
 
 #: Formats with several bodies per frame, where ``body`` chooses one.
 MULTI_BODY_FORMATS = ("ntu_rgbd",)
@@ -39,7 +46,8 @@ class RetargetOutcome:
 @dataclass
 class SimOutcome:
     """``summary``: the dict ``simulate --json`` prints; ``self_collision_ticks``: control ticks with a contact
-    between two of the robot's own geoms (None when not counted); ``seconds`` of physics."""
+    between two of the robot's own geoms (None when not counted, or when the model lets none of its parts touch
+    another: :func:`self_collision_possible`); ``seconds`` of physics."""
 
     summary: dict[str, Any]
     self_collision_ticks: int | None
@@ -97,6 +105,16 @@ def retarget_file(
     return RetargetOutcome(summary, res, time.perf_counter() - t0, fmt)
 
 
+def self_collision_possible(robot: RobotModel) -> bool:
+    """True when two geoms of the robot on different bodies can collide in MuJoCo (contype / conaffinity)."""
+    m = robot.model
+    own = [g for g in range(m.ngeom) if m.geom_bodyid[g] != 0]
+    ct, ca, body = m.geom_contype, m.geom_conaffinity, m.geom_bodyid
+    return any(
+        body[a] != body[b] and ((ct[a] & ca[b]) or (ct[b] & ca[a])) for i, a in enumerate(own) for b in own[i + 1 :]
+    )
+
+
 def simulate_file(
     motion: Motion,
     robot: RobotModel,
@@ -126,4 +144,5 @@ def simulate_file(
                 frame_callback(sim, t)
 
     rep = simulate_motion(motion, robot, seed=seed, frame_callback=callback)
-    return SimOutcome(rep.summary(), counter[0] if count_self_collisions else None, time.perf_counter() - t0)
+    counted = count_self_collisions and self_collision_possible(robot)
+    return SimOutcome(rep.summary(), counter[0] if counted else None, time.perf_counter() - t0)
