@@ -37,6 +37,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "voice",
     "bench",
     "studio",
+    "batch",
 )
 
 BAD_INPUT = (InputFormatError, ConfigError, MissingExtraError, RobotProfileError)

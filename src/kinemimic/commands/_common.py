@@ -5,13 +5,10 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from dataclasses import replace
 from typing import Any
 
-from kinemimic.balance import BalanceSettings
-from kinemimic.errors import ConfigError
 from kinemimic.motion import MODES
-from kinemimic.pipeline import PipelineSettings
+from kinemimic.pipeline import PipelineSettings, settings_from_options
 from kinemimic.robot.model import RobotModel
 
 
@@ -54,25 +51,15 @@ def add_pipeline(p: argparse.ArgumentParser) -> None:
 
 
 def pipeline_settings(args: argparse.Namespace) -> PipelineSettings:
-    s = PipelineSettings()
-    for opt, val in (
-        ("--window", args.window),
-        ("--leg-window", args.leg_window),
-        ("--trunk-window", args.trunk_window),
-    ):
-        if val < 1:
-            raise ConfigError(f"{opt} {val}: must be at least 1")
-    s = replace(
-        s,
-        filters=replace(s.filters, window=args.window, leg_window=args.leg_window, trunk_window=args.trunk_window),
-        balance=BalanceSettings(enabled=not args.no_balance),
+    """The pipeline's settings from the options :func:`add_pipeline` adds."""
+    return settings_from_options(
+        mode=args.mode,
+        no_balance=args.no_balance,
+        window=args.window,
+        leg_window=args.leg_window,
+        trunk_window=args.trunk_window,
+        calibration=getattr(args, "calibration", None),
     )
-    if getattr(args, "calibration", None):
-        from kinemimic.calibration import Calibration
-
-        cal = Calibration.load(args.calibration)
-        s = replace(s, calibration_rad=dict(cal.offsets_rad))
-    return s.with_mode(args.mode)
 
 
 def load_robot(args: argparse.Namespace) -> RobotModel:

@@ -20,7 +20,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 
 
 def run(args: argparse.Namespace) -> int:
-    from kinemimic.sim import simulate_motion
+    from kinemimic.batch.work import simulate_file
 
     motion = Motion.load(args.motion)
     robot = (
@@ -46,11 +46,11 @@ def run(args: argparse.Namespace) -> int:
             writer.frame(sim, t)
 
     try:
-        rep = simulate_motion(motion, robot, seed=args.seed, frame_callback=callback)
+        s = simulate_file(motion, robot, seed=args.seed, frame_callback=callback).summary
     finally:
         if writer is not None:
             writer.close()
-    s = {**rep.summary(), "self_collisions": log.finish().summary(bodies_checked=collisions.bodies_checked)}
+    s = {**s, "self_collisions": log.finish().summary(bodies_checked=collisions.bodies_checked)}
     if args.json:
         emit_json(s)
     else:

@@ -4,7 +4,20 @@
 frames; :class:`ImuFeedback` feeds a sink's measured IMU back into it (:mod:`.imu_feedback`).
 """
 
-from kinemimic.pipeline.driver import Pipeline, PipelineResult, PipelineSettings, describe_settings
+from kinemimic.pipeline.driver import (
+    Pipeline,
+    PipelineResult,
+    PipelineSettings,
+    describe_settings,
+    settings_from_options,
+)
 from kinemimic.pipeline.imu_feedback import ImuFeedback
 
-__all__ = ["ImuFeedback", "Pipeline", "PipelineResult", "PipelineSettings", "describe_settings"]
+__all__ = [
+    "ImuFeedback",
+    "Pipeline",
+    "PipelineResult",
+    "PipelineSettings",
+    "describe_settings",
+    "settings_from_options",
+]

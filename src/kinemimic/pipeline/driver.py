@@ -286,3 +286,31 @@ def describe_settings(settings: PipelineSettings) -> dict[str, Any]:
     from dataclasses import asdict
 
     return asdict(settings)
+
+
+def settings_from_options(
+    *,
+    mode: str = "show",
+    no_balance: bool = False,
+    window: int = 6,
+    leg_window: int = 18,
+    trunk_window: int = 30,
+    calibration: str | None = None,
+) -> PipelineSettings:
+    """The pipeline's settings from the command line's options: the mode, the balance stage off, the moving
+    averages' windows (samples of a 30 Hz sensor) and a calibration file (TOML); a bad value is a one-line
+    ConfigError naming the option."""
+    for opt, val in (("--window", window), ("--leg-window", leg_window), ("--trunk-window", trunk_window)):
+        if val < 1:
+            raise ConfigError(f"{opt} {val}: must be at least 1")
+    s = PipelineSettings()
+    s = replace(
+        s,
+        filters=replace(s.filters, window=window, leg_window=leg_window, trunk_window=trunk_window),
+        balance=BalanceSettings(enabled=not no_balance),
+    )
+    if calibration:
+        from kinemimic.calibration import Calibration
+
+        s = replace(s, calibration_rad=dict(Calibration.load(calibration).offsets_rad))
+    return s.with_mode(mode)
