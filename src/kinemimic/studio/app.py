@@ -197,6 +197,10 @@ class Studio:
         with gui.add_folder("Play on robot"):
             self.sink_text = gui.add_text("Sink", initial_value=sink)
             self.program_dropdown = gui.add_dropdown("Program", (NO_CLIP,), initial_value=NO_CLIP)
+            self.program_name = gui.add_text("Program name", initial_value="program")
+            self.program_text = gui.add_text("Program steps", initial_value="clip NAME\npause 1\n", multiline=True,
+                                             hint="one step a line: clip NAME [speed=X] [mirror]; pause S")  # fmt: skip
+            self.btn_save_program = gui.add_button("Save program")
             self.btn_play_robot = gui.add_button("Play clip on robot")
             self.btn_play_program = gui.add_button("Play program on robot")
             self.btn_stop_robot = gui.add_button("STOP", color="red")
@@ -236,6 +240,10 @@ class Studio:
         self.btn_play_robot.on_click(on(lambda _: self.play_on_robot()))
         self.btn_play_program.on_click(on(lambda _: self.play_program_on_robot(self.program_dropdown.value)))
         self.btn_stop_robot.on_click(on(lambda _: self.stop_robot()))
+        self.btn_save_program.on_click(
+            on(lambda _: self.save_program(self.program_name.value, self.program_text.value))
+        )
+        self.program_dropdown.on_update(on(lambda _: self._show_program()))
         for s in self.joint_sliders.values():
             s.on_update(on(lambda _: self._on_joint_slider()))
 
@@ -687,6 +695,23 @@ class Studio:
         m = motion if motion is not None else self._require_clip().motion
         self._start_play(m, f"clip {self.clip}")
 
+    def save_program(self, name: str, text: str) -> None:
+        """Save a program (its text checked: syntax and every clip in the library for this robot)."""
+        path = self.library.program_path(name)
+        backend.save_program(self.library, path, text, self.robot)
+        self._refresh_library()
+        self.program_dropdown.value = path.stem
+        self.say(f"program **{path.stem}** saved")
+
+    def _show_program(self) -> None:
+        name = self.program_dropdown.value
+        if name in (NO_CLIP, None, ""):
+            return
+        path = self.library.program_path(name)
+        if path.is_file():
+            self.program_name.value = path.stem
+            self.program_text.value = path.read_text(encoding="utf-8")
+
     def play_program_on_robot(self, program: str) -> None:
         if program in (NO_CLIP, None, ""):
             raise KinemimicError("no program in the library")
@@ -718,7 +743,7 @@ class Studio:
             self.playing = False
             self.view.show(st.q, server=self.server)
         if st.running:
-            text = f"playing on {', '.join(st.sinks)} · {st.t:.1f}"
+            text = f"playing on {', '.join(st.sinks)} · {st.t:.1f} s"
         else:
             text = f"play ended: {st.reason}"
         if st.error:

@@ -181,6 +181,14 @@ def make_it_stand(motion: Motion, robot: RobotModel) -> tuple[Motion, list[str]]
     return res.motion, [f"make it stand: {res.frames_changed} frames changed; most: {what}"]
 
 
+def save_program(library: Any, path: Path, text: str, robot: RobotModel) -> None:
+    """Parse ``text`` as a program, check its clips against ``library`` and ``robot``, write it to ``path``."""
+    prog = _editing("program")
+    program = prog.parse_program(text, path.name)
+    prog.validate(program, library, robot, path.name)
+    prog.save_program(program, path)
+
+
 def program_motion(library: Any, name: str, robot: RobotModel) -> Motion:
     """Program ``name`` of the library expanded into one motion."""
     prog = _editing("program")

@@ -361,9 +361,13 @@ class _PlayTap:
     def __init__(self, session: PlaySession) -> None:
         self.session = session
 
+    t0: float | None = None
+
     def send(self, cmd: JointCommand, t_arrival: float | None) -> None:
+        if self.t0 is None:
+            self.t0 = float(cmd.t)
         self.session.state.q = np.asarray(cmd.q, np.float64)
-        self.session.state.t = float(cmd.t)
+        self.session.state.t = float(cmd.t) - self.t0
         self.session._notify()
 
     def close(self) -> None:
