@@ -135,6 +135,10 @@ def test_record_from_a_file_source_becomes_a_clip(page, studio, msrc12_csv, arte
     _wait(lambda: studio.source_text.value == f"file:{msrc12_csv}", 30, "the source field to reach the server")
     page.get_by_role("button", name="Start live", exact=True).click()
     _wait(lambda: studio.live is not None and studio.live.state.skeleton is not None, 90, "live skeletons")
+    # the pipeline's state while imitating: support foot, stability, COM margin
+    page.get_by_text("COM margin").first.wait_for()
+    live_line = page.get_by_text("COM margin").first.inner_text()
+    assert "support" in live_line and "stability" in live_line
     page.get_by_role("button", name="Record", exact=True).click()
     _wait(lambda: studio.live.state.recording, 30, "the take to start")
     _wait(lambda: studio.live.state.frames_recorded >= 40, 90, "a take of 40 ticks")
@@ -260,3 +264,30 @@ def test_a_sink_failing_mid_play_stops_the_play(robot: RobotModel) -> None:
     _wait(lambda: not session.running, 30, "the play to stop")
     assert session.state.error is not None and device in session.state.error
     assert session.state.reason == "sink failed"
+
+
+def test_a_new_studio_on_the_library_loses_no_edit(robot: RobotModel, tmp_path: Path) -> None:
+    """Edits are journalled: a studio started again on the same library (a closed tab, a stopped server)
+    opens the clip as edited, and undo still reaches the state before."""
+    from kinemimic.studio.app import Studio
+
+    lib = tmp_path / "lib"
+    motion_bytes = _falling_motion(robot).save(tmp_path / "m.npz").read_bytes()
+    a = Studio(robot, lib, port=0)
+    try:
+        name = a.import_file("clip.npz", motion_bytes)
+        a.edit("trim", start=0.0, end=1.5)
+        a.edit("mirror", groups=None)
+        edited = a.motion
+    finally:
+        a.close()
+    b = Studio(robot, lib, port=0)
+    try:
+        assert b.clip == name
+        assert b.motion.duration_s == pytest.approx(1.5, abs=0.03)
+        np.testing.assert_allclose(b.motion.q, edited.q)
+        b.undo()
+        b.undo()
+        assert b.motion.duration_s == pytest.approx(_falling_motion(robot).duration_s, abs=0.03)
+    finally:
+        b.close()
