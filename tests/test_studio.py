@@ -291,3 +291,30 @@ def test_a_new_studio_on_the_library_loses_no_edit(robot: RobotModel, tmp_path: 
         assert b.motion.duration_s == pytest.approx(_falling_motion(robot).duration_s, abs=0.03)
     finally:
         b.close()
+
+
+def test_a_video_source_shows_its_frame_with_the_landmarks(robot: RobotModel, shared: Path) -> None:
+    """Live from a video: the page gets the camera frame, and the skeleton the pose model found in it is drawn
+    on the frame where the person is (the drawn pixels lie on the found body's image, not elsewhere)."""
+    pytest.importorskip("mediapipe")
+    from kinemimic.studio.live import LiveSession, frame_with_landmarks
+
+    video = shared / "data" / "video" / "sports2d_demo.mp4"
+    model = shared / "models" / "mediapipe" / "pose_landmarker_full.task"
+    if not (video.is_file() and model.is_file()):
+        pytest.skip("no shared demo video or pose model")
+    live = LiveSession(robot, f"video:{video}?model={model}")
+    live.start()
+    try:
+        _wait(lambda: live.state.frame_count >= 5 and live.state.frame_bodies, 90, "video frames with a body")
+        st = live.state
+        frame, bodies = st.frame, st.frame_bodies
+    finally:
+        live.stop()
+    drawn = frame_with_landmarks(frame, bodies, st.fov_deg, max_width=frame.shape[1]).astype(np.int16)
+    plain = frame_with_landmarks(frame, [], st.fov_deg, max_width=frame.shape[1]).astype(np.int16)
+    changed = np.abs(drawn - plain).sum(axis=2) > 60
+    assert changed.sum() > 100
+    ys, xs = np.nonzero(changed)
+    # a person, not the whole image: the drawing spans well under the frame's width
+    assert xs.max() - xs.min() < 0.6 * frame.shape[1]

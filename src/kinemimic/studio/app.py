@@ -23,7 +23,14 @@ from kinemimic.errors import KinemimicError
 from kinemimic.motion import Motion
 from kinemimic.robot import RobotModel
 from kinemimic.studio import backend
-from kinemimic.studio.live import CHOREOGRAPHY, LiveSession, LiveState, PlaySession, PlayState
+from kinemimic.studio.live import (
+    CHOREOGRAPHY,
+    LiveSession,
+    LiveState,
+    PlaySession,
+    PlayState,
+    frame_with_landmarks,
+)
 from kinemimic.studio.scene import RobotView
 
 FloatArray = NDArray[np.float64]
@@ -126,6 +133,10 @@ class Studio:
             self.btn_record = gui.add_button("Record", color="red", disabled=True)
             self.btn_record_stop = gui.add_button("Stop recording", disabled=True)
             self.live_state = gui.add_markdown("live: off")
+            self.video = gui.add_image(np.full((12, 16, 3), 255, np.uint8), label="camera", format="jpeg",
+                                       visible=False)  # fmt: skip
+            self._video_shown = 0
+            self._video_t = 0.0
 
         with gui.add_folder("Library"):
             self.clip_dropdown = gui.add_dropdown("Clip", (NO_CLIP,), initial_value=NO_CLIP)
@@ -448,6 +459,12 @@ class Studio:
         if st.error:
             parts.append(f"⚠ {st.error}")
         self.live_state.content = " · ".join(parts)
+        now = time.monotonic()
+        if st.frame is not None and st.frame_count != self._video_shown and now - self._video_t > 0.2:
+            self._video_shown, self._video_t = st.frame_count, now
+            self.video.image = frame_with_landmarks(st.frame, st.frame_bodies, st.fov_deg or 60.0)
+            if not self.video.visible:
+                self.video.visible = True
         if not st.running:
             self.btn_live.disabled = False
             self.btn_live_stop.disabled = True

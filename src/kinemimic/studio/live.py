@@ -28,14 +28,72 @@ CHOREOGRAPHY = "choreography"
 
 
 def make_source(spec: str, clock: Any) -> Any:
-    """A live source from ``spec`` (:func:`kinemimic.sources.live.parse_source`'s, or ``choreography``)."""
+    """A live source from ``spec`` (:func:`kinemimic.sources.live.parse_source`'s, or ``choreography``). A
+    camera or video source gets a :class:`FrameTap` on its pose estimator (``source.estimator``)."""
     from kinemimic.sources.live import FileSource, parse_source
 
     if spec.strip().lower() == CHOREOGRAPHY:
         from kinemimic.sources.choreography import choreography
 
         return FileSource(choreography(), clock=clock)
-    return parse_source(spec, clock=clock)
+    source = parse_source(spec, clock=clock)
+    if getattr(source, "estimator", None) is not None:
+        source.estimator = FrameTap(source.estimator)
+    return source
+
+
+class FrameTap:
+    """Stands in for a camera source's pose estimator: keeps the last RGB frame (H, W, 3) and the skeletons
+    found in it (:attr:`frame`, :attr:`bodies`, :attr:`count`), and passes everything else through."""
+
+    def __init__(self, estimator: Any) -> None:
+        self.estimator = estimator
+        self.frame: NDArray[np.uint8] | None = None
+        self.bodies: list[Any] = []
+        self.count = 0
+
+    def detect_video(self, rgb: NDArray[np.uint8], t: float) -> list[Any]:
+        bodies = self.estimator.detect_video(rgb, t)
+        self.frame, self.bodies = rgb, list(bodies)
+        self.count += 1
+        return bodies
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.estimator, name)
+
+
+#: Kinect camera frame (x to the sensor's left, y up, z away) to the image camera's (x right, y down, z away).
+KINECT_TO_IMAGE = np.array([-1.0, -1.0, 1.0])
+
+
+def frame_with_landmarks(
+    frame: NDArray[np.uint8], bodies: list[Any], fov_deg: float, max_width: int = 320
+) -> NDArray[np.uint8]:
+    """``frame`` scaled to at most ``max_width`` px wide with each body's skeleton drawn on it: the joints
+    (camera frame) projected by a pinhole of horizontal field of view ``fov_deg``, as the source assumed."""
+    import math
+
+    from PIL import Image, ImageDraw
+
+    from kinemimic.skeleton import BONES, NOT_TRACKED
+
+    h, w = frame.shape[:2]
+    s = min(1.0, max_width / w)
+    img = Image.fromarray(np.ascontiguousarray(frame)).resize((max(1, int(w * s)), max(1, int(h * s))))
+    draw = ImageDraw.Draw(img)
+    f = 0.5 * w / math.tan(math.radians(fov_deg) / 2.0)
+    for body in bodies:
+        p = np.asarray(body.positions) * KINECT_TO_IMAGE
+        z = np.where(p[:, 2] > 1e-3, p[:, 2], np.nan)
+        uv = np.stack([0.5 * w + f * p[:, 0] / z, 0.5 * h + f * p[:, 1] / z], axis=1) * s
+        ok = (np.asarray(body.state) > NOT_TRACKED) & np.isfinite(uv).all(axis=1)
+        for a, b in BONES:
+            if ok[a] and ok[b]:
+                draw.line([tuple(uv[a]), tuple(uv[b])], fill=(40, 220, 90), width=2)
+        for j in np.flatnonzero(ok):
+            x, y = uv[j]
+            draw.ellipse([x - 2, y - 2, x + 2, y + 2], fill=(230, 60, 40))
+    return np.asarray(img)
 
 
 @dataclass
@@ -52,6 +110,11 @@ class LiveState:
     running: bool = False
     recording: bool = False
     frames_recorded: int = 0
+    #: camera and video sources: the last frame (H, W, 3) RGB, the skeletons found in it, a frame counter
+    frame: NDArray[np.uint8] | None = None
+    frame_bodies: list[Any] = field(default_factory=list)
+    frame_count: int = 0
+    fov_deg: float = 0.0
     ended: str | None = None
     error: str | None = None
 
@@ -215,6 +278,10 @@ class LiveSession:
                     self._skel_t.append(float(cmd.t))
                     self._skel_p.append(st.skeleton)
                     self._skel_s.append(st.skeleton_state)
+        tap = getattr(self._rt.source, "estimator", None) if self._rt is not None else None
+        if isinstance(tap, FrameTap) and tap.count != st.frame_count:
+            st.frame, st.frame_bodies, st.frame_count = tap.frame, tap.bodies, tap.count
+            st.fov_deg = float(getattr(tap, "fov_deg", 60.0))
         if st.recording:
             st.frames_recorded = len(self._recorder)
         status = self._rt.status() if self._rt is not None else {}
