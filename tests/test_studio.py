@@ -318,3 +318,25 @@ def test_a_video_source_shows_its_frame_with_the_landmarks(robot: RobotModel, sh
     ys, xs = np.nonzero(changed)
     # a person, not the whole image: the drawing spans well under the frame's width
     assert xs.max() - xs.min() < 0.6 * frame.shape[1]
+
+
+def test_a_bad_clip_is_reported_and_the_rest_of_the_library_loads(robot: RobotModel, tmp_path: Path) -> None:
+    from kinemimic.editing import ClipLibrary
+    from kinemimic.studio.app import Studio
+
+    lib = ClipLibrary(tmp_path / "lib")
+    other = RobotModel.load("op3")
+    lib.save_clip("a-op3-clip", Motion(t=np.arange(10) / 50, q=np.tile(other.standing_q, (10, 1)),
+                  joint_names=other.joint_names, fps=50.0, robot=other.name))  # fmt: skip
+    lib.save_clip("good", _falling_motion(robot))
+    (lib.clip_dir("broken")).mkdir()
+    (lib.clip_dir("broken") / "motion.npz").write_bytes(b"not a zip archive")
+    s = Studio(robot, lib.root, port=0)
+    try:
+        assert "broken" in s.library_problems.content
+        assert "op3" in s.message.content  # the first clip is another robot's: said, not opened
+        s.open_clip("good")
+        assert s.clip == "good" and s.motion.duration_s > 2.5
+        assert (lib.clip_dir("broken") / "motion.npz").read_bytes() == b"not a zip archive"
+    finally:
+        s.close()

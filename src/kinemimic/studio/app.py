@@ -290,10 +290,13 @@ class Studio:
             self.clip_dropdown.value = target or options[0]
             self._suppress_select = False
         self.library_problems.content = "".join(f"⚠ {p}\n\n" for p in scan.problems)
+        if target is None and names and self.clip is None:
+            target = names[0]
         if target is not None and target != self.clip:
-            self.open_clip(target)
-        elif target is None and names and self.clip is None:
-            self.open_clip(names[0])
+            try:
+                self.open_clip(target)
+            except KinemimicError as exc:  # a clip for another robot: said, the rest of the library usable
+                self.say(f"⚠ {exc}")
 
     def clip_names(self) -> list[str]:
         return [c.name for c in self.library.scan().clips]
