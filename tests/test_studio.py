@@ -334,9 +334,13 @@ def test_a_bad_clip_is_reported_and_the_rest_of_the_library_loads(robot: RobotMo
     s = Studio(robot, lib.root, port=0)
     try:
         assert "broken" in s.library_problems.content
-        assert "op3" in s.message.content  # the first clip is another robot's: said, not opened
-        s.open_clip("good")
-        assert s.clip == "good" and s.motion.duration_s > 2.5
+        assert s.clip == "good" and s.motion.duration_s > 2.5  # the first clip for this robot opens
+        s._guarded(lambda _: s.open_clip("a-op3-clip"))(None)  # as a click on it in the page
+        assert "op3" in s.message.content and s.clip == "good"
         assert (lib.clip_dir("broken") / "motion.npz").read_bytes() == b"not a zip archive"
+        s.switch_robot("op3")  # the page's robot menu
+        assert s.clip == "a-op3-clip"
+        assert set(s.joint_sliders) == set(other.joint_names)
+        assert s.view.geom_count > 0
     finally:
         s.close()

@@ -120,6 +120,10 @@ class Studio:
         gui.main_panel.dock_right()
         self.status = gui.add_markdown(f"**kinemimic studio** · robot **{self.robot.name}**")
         self.message = gui.add_markdown("")
+        from kinemimic.robot import available_robots
+
+        robots = tuple(dict.fromkeys((self.robot.name, *available_robots())))
+        self.robot_dropdown = gui.add_dropdown("Robot", robots, initial_value=self.robot.name)
         self.show_robot = gui.add_checkbox("Show robot", initial_value=True)
         self.show_robot.on_update(lambda _: self.view.set_robot_visible(bool(self.show_robot.value)))
 
@@ -178,25 +182,11 @@ class Studio:
             self.btn_redo = gui.add_button("Redo")
             self.edit_notes = gui.add_markdown("")
 
-        with gui.add_folder("Joint groups and keyframe"):
-            self.group_boxes: dict[str, Any] = {}
-            for g in backend.chain_names(self.robot):
-                self.group_boxes[g] = gui.add_checkbox(f"edit {g}", initial_value=True)
+        with gui.add_folder("Joint groups and keyframe") as self.kf_folder:
             self.kf_window = gui.add_number("Keyframe window (s)", initial_value=0.5, min=0.05, step=0.05)
-            self.joint_sliders: dict[str, Any] = {}
-            lo, hi = np.rad2deg(self.robot.lower_rad), np.rad2deg(self.robot.upper_rad)
-            index = {n: i for i, n in enumerate(self.robot.joint_names)}
-            for g, names in backend.chains(self.robot).items():
-                if not names:
-                    continue
-                with gui.add_folder(g, expand_by_default=False):
-                    for n in names:
-                        i = index[n]
-                        self.joint_sliders[n] = gui.add_slider(
-                            n, min=float(np.floor(lo[i])), max=float(np.ceil(hi[i])), step=0.5,
-                            initial_value=float(np.clip(np.rad2deg(self.robot.standing_q[i]), lo[i], hi[i])),
-                        )  # fmt: skip
             self.btn_keyframe = gui.add_button("Set keyframe at playhead")
+        self.joints_folder: Any = None
+        self._build_joint_widgets()
 
         with gui.add_folder("Check"):
             self.btn_check = gui.add_button("Check")
@@ -218,6 +208,54 @@ class Studio:
             self.play_state = gui.add_markdown("")
 
         self._wire()
+
+    def _build_joint_widgets(self) -> None:
+        """The robot's joint-group boxes and per-joint sliders (grouped by chain), in the keyframe folder."""
+        gui = self.server.gui
+        if self.joints_folder is not None:
+            self.joints_folder.remove()
+        self.group_boxes: dict[str, Any] = {}
+        self.joint_sliders: dict[str, Any] = {}
+        lo, hi = np.rad2deg(self.robot.lower_rad), np.rad2deg(self.robot.upper_rad)
+        index = {n: i for i, n in enumerate(self.robot.joint_names)}
+        with self.kf_folder, gui.add_folder("Joints", order=0) as self.joints_folder:
+            for g in backend.chain_names(self.robot):
+                self.group_boxes[g] = gui.add_checkbox(f"edit {g}", initial_value=True)
+            for g, names in backend.chains(self.robot).items():
+                if not names:
+                    continue
+                with gui.add_folder(g, expand_by_default=False):
+                    for n in names:
+                        i = index[n]
+                        self.joint_sliders[n] = gui.add_slider(
+                            n, min=float(np.floor(lo[i])), max=float(np.ceil(hi[i])), step=0.5,
+                            initial_value=float(np.clip(np.rad2deg(self.robot.standing_q[i]), lo[i], hi[i])),
+                        )  # fmt: skip
+        for sl in self.joint_sliders.values():
+            sl.on_update(self._guarded(lambda _: self._on_joint_slider()))
+        self.curves_group.options = tuple(backend.chain_names(self.robot)) or ("all",)
+
+    def switch_robot(self, name: str) -> None:
+        """Work on another robot: live and play stop, the 3D view and the joint widgets are rebuilt, and the
+        library's first clip for that robot opens."""
+        if name == self.robot.name:
+            return
+        robot = RobotModel.load(name)
+        self.stop_robot()
+        if self.player is not None:
+            self.player.stop(wait_s=5.0)
+        self.playing = False
+        self.robot = robot
+        self.view.remove()
+        self.view = RobotView(self.server.scene, robot)
+        self._build_joint_widgets()
+        self.clip, self.editor, self.marks = None, None, []
+        self._show_marks()
+        self.status.content = f"**kinemimic studio** · robot **{robot.name}**"
+        self.view.show(robot.standing_q, server=self.server)
+        mine = [c.name for c in self.library.scan().clips if c.robot == robot.name]
+        self._refresh_library(select=mine[0] if mine else None)
+        self.say(f"robot **{robot.name}**" + ("" if mine else ": no clip for it in the library yet"))
 
     def _wire(self) -> None:
         on = self._guarded
@@ -255,8 +293,7 @@ class Studio:
             on(lambda _: self.save_program(self.program_name.value, self.program_text.value))
         )
         self.program_dropdown.on_update(on(lambda _: self._show_program()))
-        for s in self.joint_sliders.values():
-            s.on_update(on(lambda _: self._on_joint_slider()))
+        self.robot_dropdown.on_update(on(lambda _: self.switch_robot(self.robot_dropdown.value)))
 
     def _guarded(self, fn: Any) -> Any:
         """``fn`` with any error shown on the page as one line (never a traceback to the browser)."""
@@ -291,7 +328,8 @@ class Studio:
             self._suppress_select = False
         self.library_problems.content = "".join(f"⚠ {p}\n\n" for p in scan.problems)
         if target is None and names and self.clip is None:
-            target = names[0]
+            mine = [c.name for c in scan.clips if c.robot == self.robot.name]
+            target = (mine or names)[0]
         if target is not None and target != self.clip:
             try:
                 self.open_clip(target)

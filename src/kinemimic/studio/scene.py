@@ -256,6 +256,12 @@ class RobotView:
         self.last_q: FloatArray | None = None
         self.updates = 0
 
+    def remove(self) -> None:
+        """Take every node of this view out of the scene."""
+        for h in (*self.batches.values(), *self.bodies.values(), self.skeleton, self.com_marker, self.com_ground,
+                  self.support):  # fmt: skip
+            h.remove()
+
     def set_robot_visible(self, visible: bool) -> None:
         for h in (*self.bodies.values(), *self.batches.values()):
             h.visible = visible
