@@ -344,3 +344,60 @@ def test_a_bad_clip_is_reported_and_the_rest_of_the_library_loads(robot: RobotMo
         assert s.view.geom_count > 0
     finally:
         s.close()
+
+
+def test_every_kind_of_geom_has_a_mesh_in_its_own_frame() -> None:
+    import mujoco
+
+    from kinemimic.studio.scene import geom_mesh
+
+    xml = """<mujoco><asset><mesh name="tet" vertex="0 0 0  0.1 0 0  0 0.1 0  0 0 0.1"/></asset><worldbody>
+      <geom type="plane" size="1 1 0.1"/>
+      <body><geom type="box" size="0.1 0.2 0.3"/><geom type="sphere" size="0.05"/>
+        <geom type="capsule" size="0.02 0.1"/><geom type="cylinder" size="0.03 0.04"/>
+        <geom type="ellipsoid" size="0.01 0.02 0.03"/><geom type="mesh" mesh="tet"/></body>
+    </worldbody></mujoco>"""
+    m = mujoco.MjModel.from_xml_string(xml)
+    assert geom_mesh(m, 0) is None  # the floor is a grid
+    half = {1: (0.1, 0.2, 0.3), 2: (0.05,) * 3, 3: (0.02, 0.02, 0.12), 4: (0.03, 0.03, 0.04), 5: (0.01, 0.02, 0.03)}
+    for g, h in half.items():
+        v, f = geom_mesh(m, g)
+        assert f.shape[1] == 3 and f.max() < len(v)
+        np.testing.assert_allclose(np.abs(v).max(axis=0), h, rtol=0.02)  # the geom's extent, centred
+    v, f = geom_mesh(m, 6)
+    assert len(v) == 4 and len(f) == 4  # the model's own mesh (MuJoCo recentres it in the geom's frame)
+    np.testing.assert_allclose(v, m.mesh_vert[: m.mesh_vertnum[0]])
+
+
+def test_the_view_poses_every_geom_by_forward_kinematics(robot: RobotModel) -> None:
+    import contextlib
+    import io
+
+    import mujoco
+    import viser
+
+    from kinemimic.studio.scene import RobotView
+
+    with contextlib.redirect_stdout(io.StringIO()):
+        server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    try:
+        view = RobotView(server.scene, robot)
+        m = robot.model
+        kinds = m.geom_type[m.geom_type != mujoco.mjtGeom.mjGEOM_PLANE]
+        capsules = int((kinds == mujoco.mjtGeom.mjGEOM_CAPSULE).sum())
+        n = {k: len(h.batched_positions) for k, h in view.batches.items()}
+        assert view.geom_count == len(kinds)
+        assert n["box"] == int((kinds == mujoco.mjtGeom.mjGEOM_BOX).sum())
+        assert n["sphere"] == int((kinds == mujoco.mjtGeom.mjGEOM_SPHERE).sum()) + 2 * capsules
+        q = robot.standing_q.copy()
+        q[robot.roles["l_shoulder_pitch"]] = -1.2
+        view.show(q)
+        d = mujoco.MjData(m)
+        d.qpos[:] = robot.qpos(q)
+        mujoco.mj_kinematics(m, d)
+        boxes = np.flatnonzero(m.geom_type == mujoco.mjtGeom.mjGEOM_BOX)
+        lift = -d.site_xpos[[robot.sites["l_sole"], robot.sites["r_sole"]], 2].min()
+        np.testing.assert_allclose(view.batches["box"].batched_positions, d.geom_xpos[boxes] + [0, 0, lift], atol=1e-5)
+    finally:
+        with contextlib.redirect_stdout(io.StringIO()):
+            server.stop()
