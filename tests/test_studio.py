@@ -401,3 +401,20 @@ def test_the_view_poses_every_geom_by_forward_kinematics(robot: RobotModel) -> N
     finally:
         with contextlib.redirect_stdout(io.StringIO()):
             server.stop()
+
+
+def test_a_dragged_hand_or_foot_target_is_reached_by_its_chain_alone(robot: RobotModel) -> None:
+    from kinemimic.studio import backend
+
+    rng = np.random.default_rng(3)
+    for site, chain in backend.TARGET_CHAINS.items():
+        idx = [robot.joint_names.index(n) for n in backend.chains(robot)[chain]]
+        lo, hi = robot.lower_rad[idx], robot.upper_rad[idx]
+        q_true = robot.standing_q.copy()
+        q_true[idx] = np.clip(robot.standing_q[idx] + rng.uniform(-0.4, 0.4, len(idx)), lo, hi)
+        target = robot.site(site, q_true)  # reachable by construction
+        q = backend.reach(robot, robot.standing_q, site, target)
+        assert np.linalg.norm(robot.site(site, q) - target) < 2e-3, site
+        others = np.setdiff1d(np.arange(robot.n), idx)
+        np.testing.assert_array_equal(q[others], robot.standing_q[others])
+        assert np.all(q[idx] >= lo - 1e-12) and np.all(q[idx] <= hi + 1e-12)

@@ -184,6 +184,10 @@ class Studio:
 
         with gui.add_folder("Joint groups and keyframe") as self.kf_folder:
             self.kf_window = gui.add_number("Keyframe window (s)", initial_value=0.5, min=0.05, step=0.05)
+            self.drag_targets = gui.add_checkbox(
+                "Drag hand and foot targets", initial_value=False, hint="its arm or leg follows a dragged gizmo"
+            )
+            self.targets: dict[str, Any] = {}
             self.btn_keyframe = gui.add_button("Set keyframe at playhead")
         self.joints_folder: Any = None
         self._build_joint_widgets()
@@ -294,6 +298,7 @@ class Studio:
         )
         self.program_dropdown.on_update(on(lambda _: self._show_program()))
         self.robot_dropdown.on_update(on(lambda _: self.switch_robot(self.robot_dropdown.value)))
+        self.drag_targets.on_update(on(lambda _: self._show_targets(bool(self.drag_targets.value))))
 
     def _guarded(self, fn: Any) -> Any:
         """``fn`` with any error shown on the page as one line (never a traceback to the browser)."""
@@ -685,6 +690,35 @@ class Studio:
             if s is not None:
                 q[i] = np.deg2rad(float(s.value))
         return q
+
+    def _show_targets(self, on: bool) -> None:
+        """Gizmos at the hands and soles (the pose of the sliders); dragging one solves its chain."""
+        for h in self.targets.values():
+            h.remove()
+        self.targets = {}
+        if not on:
+            return
+        q = self.slider_pose()
+        pose = self.view.pose.at(q)
+        self._target_lift = float(pose["lift"])
+        d = self.view.pose.data
+        for site in backend.TARGET_CHAINS:
+            if site not in self.robot.sites:
+                continue
+            p = d.site_xpos[self.robot.sites[site]].copy()
+            p[2] += self._target_lift
+            h = self.server.scene.add_transform_controls(f"/targets/{site}", scale=0.08, disable_rotations=True,
+                                                         position=p)  # fmt: skip
+            h.on_update(self._guarded(lambda _, s=site: self.move_target(s, self.targets[s].position)))
+            self.targets[site] = h
+
+    def move_target(self, site: str, world: Any) -> None:
+        """A hand or foot target moved to ``world`` (3,) m: its chain reaches for it; sliders and view follow."""
+        target = np.asarray(world, np.float64) - np.array([0.0, 0.0, getattr(self, "_target_lift", 0.0)])
+        q = backend.reach(self.robot, self.slider_pose(), site, target)
+        self.playing = False
+        self._sync_joint_sliders(q)
+        self.view.show(q, server=self.server)
 
     def set_keyframe(self, pose_deg: dict[str, float] | None = None) -> None:
         """A keyframe at the playhead: the joints of the enabled groups take the sliders' angles (or

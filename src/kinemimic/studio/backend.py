@@ -118,6 +118,39 @@ def apply(editor: Editor, op: str, robot: RobotModel, **p: Any) -> list[str]:
     return list(getattr(change, "notes", ()))
 
 
+#: The chain a hand or foot target moves.
+TARGET_CHAINS = {"l_hand": "left_arm", "r_hand": "right_arm", "l_sole": "left_leg", "r_sole": "right_leg"}
+
+
+def reach(robot: RobotModel, q: np.ndarray, site: str, target: np.ndarray, iterations: int = 60) -> np.ndarray:
+    """``q`` (n,) rad with the joints of ``site``'s chain (:data:`TARGET_CHAINS`) moved so the site (robot frame,
+    m) comes as near ``target`` (3,) as the joints' limits allow: damped least squares on the model's site
+    Jacobian (MuJoCo). The other joints are unchanged."""
+    import mujoco
+
+    names = set(chains(robot)[TARGET_CHAINS[site]])
+    idx = np.array([i for i, n in enumerate(robot.joint_names) if n in names], np.int64)
+    q = np.array(q, np.float64)
+    m = robot.model
+    jac = np.zeros((3, m.nv))
+    sid = robot.sites[site]
+    # a straight limb is singular (a hanging arm or a straight leg cannot start to shorten): start a little
+    # toward the middle of the joints' ranges
+    mid = 0.5 * (robot.lower_rad[idx] + robot.upper_rad[idx])
+    q[idx] += 0.15 * (mid - q[idx])
+    for _ in range(iterations):
+        d = robot.kinematics(q)
+        err = np.asarray(target, np.float64) - d.site_xpos[sid]
+        if np.linalg.norm(err) < 1e-4:
+            break
+        mujoco.mj_comPos(m, d)  # the Jacobian needs the dofs' motion axes
+        mujoco.mj_jacSite(m, d, jac, None, sid)
+        J = jac[:, robot.dof_index[idx]]
+        dq = J.T @ np.linalg.solve(J @ J.T + (0.02**2) * np.eye(3), err)
+        q[idx] = np.clip(q[idx] + np.clip(dq, -0.3, 0.3), robot.lower_rad[idx], robot.upper_rad[idx])
+    return q
+
+
 def split(motion: Motion, t: float) -> tuple[Motion, Motion]:
     return _editing("ops").split(motion, float(t))
 
