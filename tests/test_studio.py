@@ -418,3 +418,17 @@ def test_a_dragged_hand_or_foot_target_is_reached_by_its_chain_alone(robot: Robo
         others = np.setdiff1d(np.arange(robot.n), idx)
         np.testing.assert_array_equal(q[others], robot.standing_q[others])
         assert np.all(q[idx] >= lo - 1e-12) and np.all(q[idx] <= hi + 1e-12)
+
+
+def test_stop_ramps_the_played_clip_to_the_safe_pose(robot: RobotModel) -> None:
+    from kinemimic.studio.live import PlaySession
+
+    m = _falling_motion(robot)
+    session = PlaySession(m, robot, ("sim",))
+    session.start()
+    _wait(lambda: session.state.t > 3.4, 30, "the play to get into the clip (after its 1.5 s ramp in)")
+    assert np.abs(session.state.q - robot.standing_q).max() > 0.3  # the ankles tilted, far from standing
+    session.stop()
+    _wait(lambda: not session.running, 30, "the ramp to end")
+    assert session.state.reason == "stop" and session.state.error is None
+    np.testing.assert_allclose(session.state.q, robot.standing_q, atol=1e-9)
