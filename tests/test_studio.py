@@ -432,3 +432,20 @@ def test_stop_ramps_the_played_clip_to_the_safe_pose(robot: RobotModel) -> None:
     _wait(lambda: not session.running, 30, "the ramp to end")
     assert session.state.reason == "stop" and session.state.error is None
     np.testing.assert_allclose(session.state.q, robot.standing_q, atol=1e-9)
+
+
+def test_a_video_file_imports_as_a_clip_with_its_skeleton(
+    studio, shared: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:  # type: ignore[no-untyped-def]
+    pytest.importorskip("mediapipe")
+    video = shared / "data" / "video" / "sports2d_demo.mp4"
+    model = shared / "models" / "mediapipe" / "pose_landmarker_full.task"
+    if not (video.is_file() and model.is_file()):
+        pytest.skip("no shared demo video or pose model")
+    monkeypatch.setenv("KINEMIMIC_POSE_MODEL", str(model))
+    name = studio.import_file(video.name, video.read_bytes())
+    seq = studio.library.load_skeleton(name)
+    m = studio.library.load_motion(name)
+    assert seq is not None and seq.tracked.sum() > 0.3 * len(seq)
+    assert m.duration_s == pytest.approx(seq.t[-1] - seq.t[0], abs=0.1)
+    assert np.ptp(m.q, axis=0).max() > 0.1  # the person moved, and so does the robot

@@ -147,7 +147,7 @@ class Studio:
             self.clip_info = gui.add_markdown("")
             self.thumb = gui.add_image(np.full((20, 16, 3), 255, np.uint8), label="thumbnail", format="png")
             self.upload = gui.add_upload_button("Import file", hint="a recording (MSRC-12, UTKinect, MSR Action3D, "
-                                                "BVH) or a motion file (.npz)")  # fmt: skip
+                                                "BVH), a video or a motion file (.npz)")  # fmt: skip
             self.btn_delete = gui.add_button("Delete clip")
             self.library_problems = gui.add_markdown("")
 

@@ -155,6 +155,62 @@ def split(motion: Motion, t: float) -> tuple[Motion, Motion]:
     return _editing("ops").split(motion, float(t))
 
 
+VIDEO_SUFFIXES = (".mp4", ".avi", ".mov", ".mkv", ".webm", ".m4v")
+
+
+class _EveryFrame:
+    """Stands in for a video source's pose estimator and keeps every frame's time and bodies."""
+
+    def __init__(self, estimator: Any) -> None:
+        self.estimator = estimator
+        self.frames: list[tuple[float, list[Any]]] = []
+
+    def detect_video(self, rgb: Any, t: float) -> list[Any]:
+        bodies = self.estimator.detect_video(rgb, t)
+        self.frames.append((float(t), list(bodies)))
+        return bodies
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.estimator, name)
+
+
+def video_sequence(path: Path, model: str | None = None, timeout_s: float = 600.0) -> SkeletonSequence:
+    """The skeleton of the person seen most in a video file, frame by frame (MediaPipe pose, as ``video:``;
+    the model from ``model``, ``$KINEMIMIC_POSE_MODEL`` or the user cache). Frames without that person are
+    not tracked."""
+    import time
+
+    from kinemimic.skeleton import N_JOINTS
+    from kinemimic.sources.camera import VideoSource
+
+    src = VideoSource(path, model=model, realtime=False)
+    tap = _EveryFrame(src.estimator)
+    src.estimator = tap
+    src.start()
+    t_end = time.monotonic() + timeout_s
+    try:
+        while not src.done and time.monotonic() < t_end:
+            time.sleep(0.05)
+    finally:
+        src.close()
+    counts: dict[int, int] = {}
+    for _, bodies in tap.frames:
+        for b in bodies:
+            counts[b.body_id] = counts.get(b.body_id, 0) + 1
+    if not counts:
+        raise InputFormatError(path, None, "no person found in the video")
+    who = max(counts, key=lambda k: counts[k])
+    T = len(tap.frames)
+    pos = np.zeros((T, N_JOINTS, 3))
+    state = np.zeros((T, N_JOINTS), np.int8)
+    for i, (_, bodies) in enumerate(tap.frames):
+        for b in bodies:
+            if b.body_id == who:
+                pos[i], state[i] = b.positions, b.state
+    t = np.array([f[0] for f in tap.frames])
+    return SkeletonSequence(t - t[0], pos, state, {"format": "video", "path": str(path), "fps": src.fps})
+
+
 def read_import(path: Path, robot: RobotModel, *, mode: str = "show", label: str = "") -> tuple[Motion, Any]:
     """An imported file as (motion for ``robot``, skeleton sequence or None): a ``.npz`` motion file as it is
     (it must be ``robot``'s), anything else as a recording retargeted by the whole pipeline. Bad content is
@@ -171,7 +227,7 @@ def read_import(path: Path, robot: RobotModel, *, mode: str = "show", label: str
     from kinemimic.sources import load
 
     try:
-        seq = load(path)
+        seq = video_sequence(path) if path.suffix.lower() in VIDEO_SUFFIXES else load(path)
     except InputFormatError as exc:
         raise InputFormatError(label or path, None, str(exc).split(": ", 1)[-1]) from None
     res = Pipeline(robot, PipelineSettings().with_mode(mode)).run(seq)
