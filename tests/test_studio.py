@@ -135,6 +135,10 @@ def test_record_from_a_file_source_becomes_a_clip(page, studio, msrc12_csv, arte
     _wait(lambda: studio.source_text.value == f"file:{msrc12_csv}", 30, "the source field to reach the server")
     page.get_by_role("button", name="Start live", exact=True).click()
     _wait(lambda: studio.live is not None and studio.live.state.skeleton is not None, 90, "live skeletons")
+    # the pipeline's state while imitating: support foot, stability, COM margin
+    page.get_by_text("COM margin").first.wait_for()
+    live_line = page.get_by_text("COM margin").first.inner_text()
+    assert "support" in live_line and "stability" in live_line
     page.get_by_role("button", name="Record", exact=True).click()
     _wait(lambda: studio.live.state.recording, 30, "the take to start")
     _wait(lambda: studio.live.state.frames_recorded >= 40, 90, "a take of 40 ticks")
@@ -260,3 +264,188 @@ def test_a_sink_failing_mid_play_stops_the_play(robot: RobotModel) -> None:
     _wait(lambda: not session.running, 30, "the play to stop")
     assert session.state.error is not None and device in session.state.error
     assert session.state.reason == "sink failed"
+
+
+def test_a_new_studio_on_the_library_loses_no_edit(robot: RobotModel, tmp_path: Path) -> None:
+    """Edits are journalled: a studio started again on the same library (a closed tab, a stopped server)
+    opens the clip as edited, and undo still reaches the state before."""
+    from kinemimic.studio.app import Studio
+
+    lib = tmp_path / "lib"
+    motion_bytes = _falling_motion(robot).save(tmp_path / "m.npz").read_bytes()
+    a = Studio(robot, lib, port=0)
+    try:
+        name = a.import_file("clip.npz", motion_bytes)
+        a.edit("trim", start=0.0, end=1.5)
+        a.edit("mirror", groups=None)
+        edited = a.motion
+    finally:
+        a.close()
+    b = Studio(robot, lib, port=0)
+    try:
+        assert b.clip == name
+        assert b.motion.duration_s == pytest.approx(1.5, abs=0.03)
+        np.testing.assert_allclose(b.motion.q, edited.q)
+        b.undo()
+        b.undo()
+        assert b.motion.duration_s == pytest.approx(_falling_motion(robot).duration_s, abs=0.03)
+    finally:
+        b.close()
+
+
+def test_a_video_source_shows_its_frame_with_the_landmarks(robot: RobotModel, shared: Path) -> None:
+    """Live from a video: the page gets the camera frame, and the skeleton the pose model found in it is drawn
+    on the frame where the person is (the drawn pixels lie on the found body's image, not elsewhere)."""
+    pytest.importorskip("mediapipe")
+    from kinemimic.studio.live import LiveSession, frame_with_landmarks
+
+    video = shared / "data" / "video" / "sports2d_demo.mp4"
+    model = shared / "models" / "mediapipe" / "pose_landmarker_full.task"
+    if not (video.is_file() and model.is_file()):
+        pytest.skip("no shared demo video or pose model")
+    live = LiveSession(robot, f"video:{video}?model={model}")
+    live.start()
+    try:
+        _wait(lambda: live.state.frame_count >= 5 and live.state.frame_bodies, 90, "video frames with a body")
+        st = live.state
+        frame, bodies = st.frame, st.frame_bodies
+    finally:
+        live.stop()
+    drawn = frame_with_landmarks(frame, bodies, st.fov_deg, max_width=frame.shape[1]).astype(np.int16)
+    plain = frame_with_landmarks(frame, [], st.fov_deg, max_width=frame.shape[1]).astype(np.int16)
+    changed = np.abs(drawn - plain).sum(axis=2) > 60
+    assert changed.sum() > 100
+    ys, xs = np.nonzero(changed)
+    # a person, not the whole image: the drawing spans well under the frame's width
+    assert xs.max() - xs.min() < 0.6 * frame.shape[1]
+
+
+def test_a_bad_clip_is_reported_and_the_rest_of_the_library_loads(robot: RobotModel, tmp_path: Path) -> None:
+    from kinemimic.editing import ClipLibrary
+    from kinemimic.studio.app import Studio
+
+    lib = ClipLibrary(tmp_path / "lib")
+    other = RobotModel.load("op3")
+    lib.save_clip("a-op3-clip", Motion(t=np.arange(10) / 50, q=np.tile(other.standing_q, (10, 1)),
+                  joint_names=other.joint_names, fps=50.0, robot=other.name))  # fmt: skip
+    lib.save_clip("good", _falling_motion(robot))
+    (lib.clip_dir("broken")).mkdir()
+    (lib.clip_dir("broken") / "motion.npz").write_bytes(b"not a zip archive")
+    s = Studio(robot, lib.root, port=0)
+    try:
+        assert "broken" in s.library_problems.content
+        assert s.clip == "good" and s.motion.duration_s > 2.5  # the first clip for this robot opens
+        s._guarded(lambda _: s.open_clip("a-op3-clip"))(None)  # as a click on it in the page
+        assert "op3" in s.message.content and s.clip == "good"
+        assert (lib.clip_dir("broken") / "motion.npz").read_bytes() == b"not a zip archive"
+        s.switch_robot("op3")  # the page's robot menu
+        assert s.clip == "a-op3-clip"
+        assert set(s.joint_sliders) == set(other.joint_names)
+        assert s.view.geom_count > 0
+    finally:
+        s.close()
+
+
+def test_every_kind_of_geom_has_a_mesh_in_its_own_frame() -> None:
+    import mujoco
+
+    from kinemimic.studio.scene import geom_mesh
+
+    xml = """<mujoco><asset><mesh name="tet" vertex="0 0 0  0.1 0 0  0 0.1 0  0 0 0.1"/></asset><worldbody>
+      <geom type="plane" size="1 1 0.1"/>
+      <body><geom type="box" size="0.1 0.2 0.3"/><geom type="sphere" size="0.05"/>
+        <geom type="capsule" size="0.02 0.1"/><geom type="cylinder" size="0.03 0.04"/>
+        <geom type="ellipsoid" size="0.01 0.02 0.03"/><geom type="mesh" mesh="tet"/></body>
+    </worldbody></mujoco>"""
+    m = mujoco.MjModel.from_xml_string(xml)
+    assert geom_mesh(m, 0) is None  # the floor is a grid
+    half = {1: (0.1, 0.2, 0.3), 2: (0.05,) * 3, 3: (0.02, 0.02, 0.12), 4: (0.03, 0.03, 0.04), 5: (0.01, 0.02, 0.03)}
+    for g, h in half.items():
+        v, f = geom_mesh(m, g)
+        assert f.shape[1] == 3 and f.max() < len(v)
+        np.testing.assert_allclose(np.abs(v).max(axis=0), h, rtol=0.02)  # the geom's extent, centred
+    v, f = geom_mesh(m, 6)
+    assert len(v) == 4 and len(f) == 4  # the model's own mesh (MuJoCo recentres it in the geom's frame)
+    np.testing.assert_allclose(v, m.mesh_vert[: m.mesh_vertnum[0]])
+
+
+def test_the_view_poses_every_geom_by_forward_kinematics(robot: RobotModel) -> None:
+    import contextlib
+    import io
+
+    import mujoco
+    import viser
+
+    from kinemimic.studio.scene import RobotView
+
+    with contextlib.redirect_stdout(io.StringIO()):
+        server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    try:
+        view = RobotView(server.scene, robot)
+        m = robot.model
+        kinds = m.geom_type[m.geom_type != mujoco.mjtGeom.mjGEOM_PLANE]
+        capsules = int((kinds == mujoco.mjtGeom.mjGEOM_CAPSULE).sum())
+        n = {k: len(h.batched_positions) for k, h in view.batches.items()}
+        assert view.geom_count == len(kinds)
+        assert n["box"] == int((kinds == mujoco.mjtGeom.mjGEOM_BOX).sum())
+        assert n["sphere"] == int((kinds == mujoco.mjtGeom.mjGEOM_SPHERE).sum()) + 2 * capsules
+        q = robot.standing_q.copy()
+        q[robot.roles["l_shoulder_pitch"]] = -1.2
+        view.show(q)
+        d = mujoco.MjData(m)
+        d.qpos[:] = robot.qpos(q)
+        mujoco.mj_kinematics(m, d)
+        boxes = np.flatnonzero(m.geom_type == mujoco.mjtGeom.mjGEOM_BOX)
+        lift = -d.site_xpos[[robot.sites["l_sole"], robot.sites["r_sole"]], 2].min()
+        np.testing.assert_allclose(view.batches["box"].batched_positions, d.geom_xpos[boxes] + [0, 0, lift], atol=1e-5)
+    finally:
+        with contextlib.redirect_stdout(io.StringIO()):
+            server.stop()
+
+
+def test_a_dragged_hand_or_foot_target_is_reached_by_its_chain_alone(robot: RobotModel) -> None:
+    from kinemimic.studio import backend
+
+    rng = np.random.default_rng(3)
+    for site, chain in backend.TARGET_CHAINS.items():
+        idx = [robot.joint_names.index(n) for n in backend.chains(robot)[chain]]
+        lo, hi = robot.lower_rad[idx], robot.upper_rad[idx]
+        q_true = robot.standing_q.copy()
+        q_true[idx] = np.clip(robot.standing_q[idx] + rng.uniform(-0.4, 0.4, len(idx)), lo, hi)
+        target = robot.site(site, q_true)  # reachable by construction
+        q = backend.reach(robot, robot.standing_q, site, target)
+        assert np.linalg.norm(robot.site(site, q) - target) < 2e-3, site
+        others = np.setdiff1d(np.arange(robot.n), idx)
+        np.testing.assert_array_equal(q[others], robot.standing_q[others])
+        assert np.all(q[idx] >= lo - 1e-12) and np.all(q[idx] <= hi + 1e-12)
+
+
+def test_stop_ramps_the_played_clip_to_the_safe_pose(robot: RobotModel) -> None:
+    from kinemimic.studio.live import PlaySession
+
+    m = _falling_motion(robot)
+    session = PlaySession(m, robot, ("sim",))
+    session.start()
+    _wait(lambda: session.state.t > 3.4, 30, "the play to get into the clip (after its 1.5 s ramp in)")
+    assert np.abs(session.state.q - robot.standing_q).max() > 0.3  # the ankles tilted, far from standing
+    session.stop()
+    _wait(lambda: not session.running, 30, "the ramp to end")
+    assert session.state.reason == "stop" and session.state.error is None
+    np.testing.assert_allclose(session.state.q, robot.standing_q, atol=1e-9)
+
+
+def test_a_video_file_imports_as_a_clip_with_its_skeleton(
+    studio, shared: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:  # type: ignore[no-untyped-def]
+    pytest.importorskip("mediapipe")
+    video = shared / "data" / "video" / "sports2d_demo.mp4"
+    model = shared / "models" / "mediapipe" / "pose_landmarker_full.task"
+    if not (video.is_file() and model.is_file()):
+        pytest.skip("no shared demo video or pose model")
+    monkeypatch.setenv("KINEMIMIC_POSE_MODEL", str(model))
+    name = studio.import_file(video.name, video.read_bytes())
+    seq = studio.library.load_skeleton(name)
+    m = studio.library.load_motion(name)
+    assert seq is not None and seq.tracked.sum() > 0.3 * len(seq)
+    assert m.duration_s == pytest.approx(seq.t[-1] - seq.t[0], abs=0.1)
+    assert np.ptp(m.q, axis=0).max() > 0.1  # the person moved, and so does the robot

@@ -23,7 +23,14 @@ from kinemimic.errors import KinemimicError
 from kinemimic.motion import Motion
 from kinemimic.robot import RobotModel
 from kinemimic.studio import backend
-from kinemimic.studio.live import CHOREOGRAPHY, LiveSession, LiveState, PlaySession, PlayState
+from kinemimic.studio.live import (
+    CHOREOGRAPHY,
+    LiveSession,
+    LiveState,
+    PlaySession,
+    PlayState,
+    frame_with_landmarks,
+)
 from kinemimic.studio.scene import RobotView
 
 FloatArray = NDArray[np.float64]
@@ -113,6 +120,10 @@ class Studio:
         gui.main_panel.dock_right()
         self.status = gui.add_markdown(f"**kinemimic studio** · robot **{self.robot.name}**")
         self.message = gui.add_markdown("")
+        from kinemimic.robot import available_robots
+
+        robots = tuple(dict.fromkeys((self.robot.name, *available_robots())))
+        self.robot_dropdown = gui.add_dropdown("Robot", robots, initial_value=self.robot.name)
         self.show_robot = gui.add_checkbox("Show robot", initial_value=True)
         self.show_robot.on_update(lambda _: self.view.set_robot_visible(bool(self.show_robot.value)))
 
@@ -126,13 +137,17 @@ class Studio:
             self.btn_record = gui.add_button("Record", color="red", disabled=True)
             self.btn_record_stop = gui.add_button("Stop recording", disabled=True)
             self.live_state = gui.add_markdown("live: off")
+            self.video = gui.add_image(np.full((12, 16, 3), 255, np.uint8), label="camera", format="jpeg",
+                                       visible=False)  # fmt: skip
+            self._video_shown = 0
+            self._video_t = 0.0
 
         with gui.add_folder("Library"):
             self.clip_dropdown = gui.add_dropdown("Clip", (NO_CLIP,), initial_value=NO_CLIP)
             self.clip_info = gui.add_markdown("")
             self.thumb = gui.add_image(np.full((20, 16, 3), 255, np.uint8), label="thumbnail", format="png")
             self.upload = gui.add_upload_button("Import file", hint="a recording (MSRC-12, UTKinect, MSR Action3D, "
-                                                "BVH) or a motion file (.npz)")  # fmt: skip
+                                                "BVH), a video or a motion file (.npz)")  # fmt: skip
             self.btn_delete = gui.add_button("Delete clip")
             self.library_problems = gui.add_markdown("")
 
@@ -167,25 +182,15 @@ class Studio:
             self.btn_redo = gui.add_button("Redo")
             self.edit_notes = gui.add_markdown("")
 
-        with gui.add_folder("Joint groups and keyframe"):
-            self.group_boxes: dict[str, Any] = {}
-            for g in backend.chain_names(self.robot):
-                self.group_boxes[g] = gui.add_checkbox(f"edit {g}", initial_value=True)
+        with gui.add_folder("Joint groups and keyframe") as self.kf_folder:
             self.kf_window = gui.add_number("Keyframe window (s)", initial_value=0.5, min=0.05, step=0.05)
-            self.joint_sliders: dict[str, Any] = {}
-            lo, hi = np.rad2deg(self.robot.lower_rad), np.rad2deg(self.robot.upper_rad)
-            index = {n: i for i, n in enumerate(self.robot.joint_names)}
-            for g, names in backend.chains(self.robot).items():
-                if not names:
-                    continue
-                with gui.add_folder(g, expand_by_default=False):
-                    for n in names:
-                        i = index[n]
-                        self.joint_sliders[n] = gui.add_slider(
-                            n, min=float(np.floor(lo[i])), max=float(np.ceil(hi[i])), step=0.5,
-                            initial_value=float(np.clip(np.rad2deg(self.robot.standing_q[i]), lo[i], hi[i])),
-                        )  # fmt: skip
+            self.drag_targets = gui.add_checkbox(
+                "Drag hand and foot targets", initial_value=False, hint="its arm or leg follows a dragged gizmo"
+            )
+            self.targets: dict[str, Any] = {}
             self.btn_keyframe = gui.add_button("Set keyframe at playhead")
+        self.joints_folder: Any = None
+        self._build_joint_widgets()
 
         with gui.add_folder("Check"):
             self.btn_check = gui.add_button("Check")
@@ -197,12 +202,64 @@ class Studio:
         with gui.add_folder("Play on robot"):
             self.sink_text = gui.add_text("Sink", initial_value=sink)
             self.program_dropdown = gui.add_dropdown("Program", (NO_CLIP,), initial_value=NO_CLIP)
+            self.program_name = gui.add_text("Program name", initial_value="program")
+            self.program_text = gui.add_text("Program steps", initial_value="clip NAME\npause 1\n", multiline=True,
+                                             hint="one step a line: clip NAME [speed=X] [mirror]; pause S")  # fmt: skip
+            self.btn_save_program = gui.add_button("Save program")
             self.btn_play_robot = gui.add_button("Play clip on robot")
             self.btn_play_program = gui.add_button("Play program on robot")
             self.btn_stop_robot = gui.add_button("STOP", color="red")
             self.play_state = gui.add_markdown("")
 
         self._wire()
+
+    def _build_joint_widgets(self) -> None:
+        """The robot's joint-group boxes and per-joint sliders (grouped by chain), in the keyframe folder."""
+        gui = self.server.gui
+        if self.joints_folder is not None:
+            self.joints_folder.remove()
+        self.group_boxes: dict[str, Any] = {}
+        self.joint_sliders: dict[str, Any] = {}
+        lo, hi = np.rad2deg(self.robot.lower_rad), np.rad2deg(self.robot.upper_rad)
+        index = {n: i for i, n in enumerate(self.robot.joint_names)}
+        with self.kf_folder, gui.add_folder("Joints", order=0) as self.joints_folder:
+            for g in backend.chain_names(self.robot):
+                self.group_boxes[g] = gui.add_checkbox(f"edit {g}", initial_value=True)
+            for g, names in backend.chains(self.robot).items():
+                if not names:
+                    continue
+                with gui.add_folder(g, expand_by_default=False):
+                    for n in names:
+                        i = index[n]
+                        self.joint_sliders[n] = gui.add_slider(
+                            n, min=float(np.floor(lo[i])), max=float(np.ceil(hi[i])), step=0.5,
+                            initial_value=float(np.clip(np.rad2deg(self.robot.standing_q[i]), lo[i], hi[i])),
+                        )  # fmt: skip
+        for sl in self.joint_sliders.values():
+            sl.on_update(self._guarded(lambda _: self._on_joint_slider()))
+        self.curves_group.options = tuple(backend.chain_names(self.robot)) or ("all",)
+
+    def switch_robot(self, name: str) -> None:
+        """Work on another robot: live and play stop, the 3D view and the joint widgets are rebuilt, and the
+        library's first clip for that robot opens."""
+        if name == self.robot.name:
+            return
+        robot = RobotModel.load(name)
+        self.stop_robot()
+        if self.player is not None:
+            self.player.stop(wait_s=5.0)
+        self.playing = False
+        self.robot = robot
+        self.view.remove()
+        self.view = RobotView(self.server.scene, robot)
+        self._build_joint_widgets()
+        self.clip, self.editor, self.marks = None, None, []
+        self._show_marks()
+        self.status.content = f"**kinemimic studio** · robot **{robot.name}**"
+        self.view.show(robot.standing_q, server=self.server)
+        mine = [c.name for c in self.library.scan().clips if c.robot == robot.name]
+        self._refresh_library(select=mine[0] if mine else None)
+        self.say(f"robot **{robot.name}**" + ("" if mine else ": no clip for it in the library yet"))
 
     def _wire(self) -> None:
         on = self._guarded
@@ -236,8 +293,12 @@ class Studio:
         self.btn_play_robot.on_click(on(lambda _: self.play_on_robot()))
         self.btn_play_program.on_click(on(lambda _: self.play_program_on_robot(self.program_dropdown.value)))
         self.btn_stop_robot.on_click(on(lambda _: self.stop_robot()))
-        for s in self.joint_sliders.values():
-            s.on_update(on(lambda _: self._on_joint_slider()))
+        self.btn_save_program.on_click(
+            on(lambda _: self.save_program(self.program_name.value, self.program_text.value))
+        )
+        self.program_dropdown.on_update(on(lambda _: self._show_program()))
+        self.robot_dropdown.on_update(on(lambda _: self.switch_robot(self.robot_dropdown.value)))
+        self.drag_targets.on_update(on(lambda _: self._show_targets(bool(self.drag_targets.value))))
 
     def _guarded(self, fn: Any) -> Any:
         """``fn`` with any error shown on the page as one line (never a traceback to the browser)."""
@@ -271,10 +332,14 @@ class Studio:
             self.clip_dropdown.value = target or options[0]
             self._suppress_select = False
         self.library_problems.content = "".join(f"⚠ {p}\n\n" for p in scan.problems)
+        if target is None and names and self.clip is None:
+            mine = [c.name for c in scan.clips if c.robot == self.robot.name]
+            target = (mine or names)[0]
         if target is not None and target != self.clip:
-            self.open_clip(target)
-        elif target is None and names and self.clip is None:
-            self.open_clip(names[0])
+            try:
+                self.open_clip(target)
+            except KinemimicError as exc:  # a clip for another robot: said, the rest of the library usable
+                self.say(f"⚠ {exc}")
 
     def clip_names(self) -> list[str]:
         return [c.name for c in self.library.scan().clips]
@@ -440,6 +505,12 @@ class Studio:
         if st.error:
             parts.append(f"⚠ {st.error}")
         self.live_state.content = " · ".join(parts)
+        now = time.monotonic()
+        if st.frame is not None and st.frame_count != self._video_shown and now - self._video_t > 0.2:
+            self._video_shown, self._video_t = st.frame_count, now
+            self.video.image = frame_with_landmarks(st.frame, st.frame_bodies, st.fov_deg or 60.0)
+            if not self.video.visible:
+                self.video.visible = True
         if not st.running:
             self.btn_live.disabled = False
             self.btn_live_stop.disabled = True
@@ -620,6 +691,35 @@ class Studio:
                 q[i] = np.deg2rad(float(s.value))
         return q
 
+    def _show_targets(self, on: bool) -> None:
+        """Gizmos at the hands and soles (the pose of the sliders); dragging one solves its chain."""
+        for h in self.targets.values():
+            h.remove()
+        self.targets = {}
+        if not on:
+            return
+        q = self.slider_pose()
+        pose = self.view.pose.at(q)
+        self._target_lift = float(pose["lift"])
+        d = self.view.pose.data
+        for site in backend.TARGET_CHAINS:
+            if site not in self.robot.sites:
+                continue
+            p = d.site_xpos[self.robot.sites[site]].copy()
+            p[2] += self._target_lift
+            h = self.server.scene.add_transform_controls(f"/targets/{site}", scale=0.08, disable_rotations=True,
+                                                         position=p)  # fmt: skip
+            h.on_update(self._guarded(lambda _, s=site: self.move_target(s, self.targets[s].position)))
+            self.targets[site] = h
+
+    def move_target(self, site: str, world: Any) -> None:
+        """A hand or foot target moved to ``world`` (3,) m: its chain reaches for it; sliders and view follow."""
+        target = np.asarray(world, np.float64) - np.array([0.0, 0.0, getattr(self, "_target_lift", 0.0)])
+        q = backend.reach(self.robot, self.slider_pose(), site, target)
+        self.playing = False
+        self._sync_joint_sliders(q)
+        self.view.show(q, server=self.server)
+
     def set_keyframe(self, pose_deg: dict[str, float] | None = None) -> None:
         """A keyframe at the playhead: the joints of the enabled groups take the sliders' angles (or
         ``pose_deg``) exactly at that time, blended over the keyframe window."""
@@ -687,6 +787,23 @@ class Studio:
         m = motion if motion is not None else self._require_clip().motion
         self._start_play(m, f"clip {self.clip}")
 
+    def save_program(self, name: str, text: str) -> None:
+        """Save a program (its text checked: syntax and every clip in the library for this robot)."""
+        path = self.library.program_path(name)
+        backend.save_program(self.library, path, text, self.robot)
+        self._refresh_library()
+        self.program_dropdown.value = path.stem
+        self.say(f"program **{path.stem}** saved")
+
+    def _show_program(self) -> None:
+        name = self.program_dropdown.value
+        if name in (NO_CLIP, None, ""):
+            return
+        path = self.library.program_path(name)
+        if path.is_file():
+            self.program_name.value = path.stem
+            self.program_text.value = path.read_text(encoding="utf-8")
+
     def play_program_on_robot(self, program: str) -> None:
         if program in (NO_CLIP, None, ""):
             raise KinemimicError("no program in the library")
@@ -718,7 +835,7 @@ class Studio:
             self.playing = False
             self.view.show(st.q, server=self.server)
         if st.running:
-            text = f"playing on {', '.join(st.sinks)} · {st.t:.1f}"
+            text = f"playing on {', '.join(st.sinks)} · {st.t:.1f} s"
         else:
             text = f"play ended: {st.reason}"
         if st.error:

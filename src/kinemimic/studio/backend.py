@@ -118,8 +118,97 @@ def apply(editor: Editor, op: str, robot: RobotModel, **p: Any) -> list[str]:
     return list(getattr(change, "notes", ()))
 
 
+#: The chain a hand or foot target moves.
+TARGET_CHAINS = {"l_hand": "left_arm", "r_hand": "right_arm", "l_sole": "left_leg", "r_sole": "right_leg"}
+
+
+def reach(robot: RobotModel, q: np.ndarray, site: str, target: np.ndarray, iterations: int = 60) -> np.ndarray:
+    """``q`` (n,) rad with the joints of ``site``'s chain (:data:`TARGET_CHAINS`) moved so the site (robot frame,
+    m) comes as near ``target`` (3,) as the joints' limits allow: damped least squares on the model's site
+    Jacobian (MuJoCo). The other joints are unchanged."""
+    import mujoco
+
+    names = set(chains(robot)[TARGET_CHAINS[site]])
+    idx = np.array([i for i, n in enumerate(robot.joint_names) if n in names], np.int64)
+    q = np.array(q, np.float64)
+    m = robot.model
+    jac = np.zeros((3, m.nv))
+    sid = robot.sites[site]
+    # a straight limb is singular (a hanging arm or a straight leg cannot start to shorten): start a little
+    # toward the middle of the joints' ranges
+    mid = 0.5 * (robot.lower_rad[idx] + robot.upper_rad[idx])
+    q[idx] += 0.15 * (mid - q[idx])
+    for _ in range(iterations):
+        d = robot.kinematics(q)
+        err = np.asarray(target, np.float64) - d.site_xpos[sid]
+        if np.linalg.norm(err) < 1e-4:
+            break
+        mujoco.mj_comPos(m, d)  # the Jacobian needs the dofs' motion axes
+        mujoco.mj_jacSite(m, d, jac, None, sid)
+        J = jac[:, robot.dof_index[idx]]
+        dq = J.T @ np.linalg.solve(J @ J.T + (0.02**2) * np.eye(3), err)
+        q[idx] = np.clip(q[idx] + np.clip(dq, -0.3, 0.3), robot.lower_rad[idx], robot.upper_rad[idx])
+    return q
+
+
 def split(motion: Motion, t: float) -> tuple[Motion, Motion]:
     return _editing("ops").split(motion, float(t))
+
+
+VIDEO_SUFFIXES = (".mp4", ".avi", ".mov", ".mkv", ".webm", ".m4v")
+
+
+class _EveryFrame:
+    """Stands in for a video source's pose estimator and keeps every frame's time and bodies."""
+
+    def __init__(self, estimator: Any) -> None:
+        self.estimator = estimator
+        self.frames: list[tuple[float, list[Any]]] = []
+
+    def detect_video(self, rgb: Any, t: float) -> list[Any]:
+        bodies = self.estimator.detect_video(rgb, t)
+        self.frames.append((float(t), list(bodies)))
+        return bodies
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.estimator, name)
+
+
+def video_sequence(path: Path, model: str | None = None, timeout_s: float = 600.0) -> SkeletonSequence:
+    """The skeleton of the person seen most in a video file, frame by frame (MediaPipe pose, as ``video:``;
+    the model from ``model``, ``$KINEMIMIC_POSE_MODEL`` or the user cache). Frames without that person are
+    not tracked."""
+    import time
+
+    from kinemimic.skeleton import N_JOINTS
+    from kinemimic.sources.camera import VideoSource
+
+    src = VideoSource(path, model=model, realtime=False)
+    tap = _EveryFrame(src.estimator)
+    src.estimator = tap
+    src.start()
+    t_end = time.monotonic() + timeout_s
+    try:
+        while not src.done and time.monotonic() < t_end:
+            time.sleep(0.05)
+    finally:
+        src.close()
+    counts: dict[int, int] = {}
+    for _, bodies in tap.frames:
+        for b in bodies:
+            counts[b.body_id] = counts.get(b.body_id, 0) + 1
+    if not counts:
+        raise InputFormatError(path, None, "no person found in the video")
+    who = max(counts, key=lambda k: counts[k])
+    T = len(tap.frames)
+    pos = np.zeros((T, N_JOINTS, 3))
+    state = np.zeros((T, N_JOINTS), np.int8)
+    for i, (_, bodies) in enumerate(tap.frames):
+        for b in bodies:
+            if b.body_id == who:
+                pos[i], state[i] = b.positions, b.state
+    t = np.array([f[0] for f in tap.frames])
+    return SkeletonSequence(t - t[0], pos, state, {"format": "video", "path": str(path), "fps": src.fps})
 
 
 def read_import(path: Path, robot: RobotModel, *, mode: str = "show", label: str = "") -> tuple[Motion, Any]:
@@ -138,7 +227,7 @@ def read_import(path: Path, robot: RobotModel, *, mode: str = "show", label: str
     from kinemimic.sources import load
 
     try:
-        seq = load(path)
+        seq = video_sequence(path) if path.suffix.lower() in VIDEO_SUFFIXES else load(path)
     except InputFormatError as exc:
         raise InputFormatError(label or path, None, str(exc).split(": ", 1)[-1]) from None
     res = Pipeline(robot, PipelineSettings().with_mode(mode)).run(seq)
@@ -179,6 +268,14 @@ def make_it_stand(motion: Motion, robot: RobotModel) -> tuple[Motion, list[str]]
     changed = sorted(res.changed_deg.items(), key=lambda kv: -kv[1])
     what = ", ".join(f"{j} {d:.1f}°" for j, d in changed[:6]) or "nothing"
     return res.motion, [f"make it stand: {res.frames_changed} frames changed; most: {what}"]
+
+
+def save_program(library: Any, path: Path, text: str, robot: RobotModel) -> None:
+    """Parse ``text`` as a program, check its clips against ``library`` and ``robot``, write it to ``path``."""
+    prog = _editing("program")
+    program = prog.parse_program(text, path.name)
+    prog.validate(program, library, robot, path.name)
+    prog.save_program(program, path)
 
 
 def program_motion(library: Any, name: str, robot: RobotModel) -> Motion:
