@@ -96,36 +96,15 @@ def build_pipeline(args: argparse.Namespace, robot: Any) -> Any:
 
 
 def warm_up(pipeline: Any) -> None:
-    """One step on a synthetic standing person, then a reset: the first step loads the compiled retargeting
-    kernels (about 0.7 s), which must not happen inside the 50 Hz loop."""
-    import numpy as np
-
-    from kinemimic.skeleton import N_JOINTS, TRACKED, Skeleton
-    from kinemimic.sources.choreography import Body, skeleton_from_angles
-
-    p = skeleton_from_angles({}, Body.from_height(1.75), 1)[0]
-    pipeline.step(Skeleton(0.0, p, np.full(N_JOINTS, TRACKED, np.int8), 1))
-    pipeline.reset()
+    """:meth:`kinemimic.pipeline.Pipeline.warm_up` (or the wrapped pipeline's)."""
+    pipeline.warm_up()
 
 
 def build_sinks(specs: Sequence[str], robot: Any, calibration: Any, clock: Any, mode: str, source: str) -> list[Any]:
-    """The sinks of ``specs``; on a bad spec the ones already made are closed before the error propagates."""
-    from kinemimic.sinks import FileSink, SerialSink, close_all, parse_sink
+    """:func:`kinemimic.sinks.parse_sinks`, a serial device not open yet said on stderr."""
+    from kinemimic.sinks import parse_sinks
 
-    sinks: list[Any] = []
-    try:
-        for spec in specs:
-            sink = parse_sink(spec, robot, calibration, clock)
-            if isinstance(sink, FileSink):
-                sink.mode, sink.source = mode, source
-            if isinstance(sink, SerialSink) and not sink.connected:
-                err = sink.link.stats().last_error or "not open"
-                print(f"kinemimic: serial {sink.device}: {err}; retrying in the background", file=sys.stderr)
-            sinks.append(sink)
-    except BaseException:
-        close_all(sinks)
-        raise
-    return sinks
+    return parse_sinks(specs, robot, calibration, clock, mode, source, warn=lambda m: print(m, file=sys.stderr))
 
 
 def with_imu_feedback(pipeline: Any, sinks: Sequence[Any]) -> Any:

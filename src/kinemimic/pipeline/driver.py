@@ -276,6 +276,16 @@ class Pipeline:
             support=last.support,
         )
 
+    def warm_up(self) -> None:
+        """One step on a synthetic standing person, then a reset: the first step loads the compiled streaming
+        path, which must not happen inside the 50 Hz loop."""
+        from kinemimic.skeleton import N_JOINTS, TRACKED
+        from kinemimic.sources.choreography import Body, skeleton_from_angles
+
+        p = skeleton_from_angles({}, Body.from_height(1.75), 1)[0]
+        self.step(Skeleton(0.0, p, np.full(N_JOINTS, TRACKED, np.int8), 1))
+        self.reset()
+
     @property
     def outliers_rejected(self) -> int:
         return self._gate.rejected

@@ -16,7 +16,7 @@ from kinemimic.sinks.base import ListSink, NullSink, Sink, ThreadedSink, Writer
 from kinemimic.sinks.recorder import FileSink, MotionRecorder
 from kinemimic.sinks.serial import SerialSink, calibration_array
 from kinemimic.sinks.sim import SimSink
-from kinemimic.sinks.spec import SINK_KINDS, close_all, parse_sink, sink_report
+from kinemimic.sinks.spec import SINK_KINDS, close_all, parse_sink, parse_sinks, sink_report
 
 __all__ = [
     "SINK_KINDS",
@@ -32,5 +32,6 @@ __all__ = [
     "calibration_array",
     "close_all",
     "parse_sink",
+    "parse_sinks",
     "sink_report",
 ]

@@ -25,7 +25,7 @@ not an error (the sink retries in the background), and only the serial sink appl
 from __future__ import annotations
 
 import logging
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -42,7 +42,7 @@ from kinemimic.sinks.serial import DEFAULT_BACKLOG, DEFAULT_BAUD, SerialSink
 from kinemimic.sinks.sim import SimSink
 from kinemimic.timing import Clock
 
-__all__ = ["SINK_KINDS", "close_all", "parse_sink", "sink_report"]
+__all__ = ["SINK_KINDS", "close_all", "parse_sink", "parse_sinks", "sink_report"]
 
 log = logging.getLogger(__name__)
 
@@ -149,3 +149,31 @@ def close_all(sinks: Sequence[Any]) -> None:
             sink.close()
         except Exception:
             log.exception("closing sink %r failed", sink)
+
+
+def parse_sinks(
+    specs: Sequence[str],
+    robot: RobotModel,
+    calibration: Calibration | ArrayLike | None = None,
+    clock: Clock | None = None,
+    mode: str = "show",
+    source: str = "",
+    warn: Callable[[str], None] | None = None,
+) -> list[Any]:
+    """The sinks of ``specs`` (:func:`parse_sink`); a file sink's motion is labelled with ``mode`` and
+    ``source``; a serial device that is not open yet is passed to ``warn`` (it retries in the background). On a
+    bad spec the sinks already made are closed before the error propagates."""
+    sinks: list[Any] = []
+    try:
+        for spec in specs:
+            sink = parse_sink(spec, robot, calibration, clock)
+            if isinstance(sink, FileSink):
+                sink.mode, sink.source = mode, source
+            if isinstance(sink, SerialSink) and not sink.connected and warn is not None:
+                err = sink.link.stats().last_error or "not open"
+                warn(f"kinemimic: serial {sink.device}: {err}; retrying in the background")
+            sinks.append(sink)
+    except BaseException:
+        close_all(sinks)
+        raise
+    return sinks

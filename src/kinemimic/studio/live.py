@@ -170,17 +170,16 @@ class LiveSession:
 
     def start(self) -> None:
         """Build the pipeline, source and sinks (errors raise here, one line) and start the loop."""
-        from kinemimic.commands.run import build_sinks, warm_up
         from kinemimic.pipeline import Pipeline, PipelineSettings
         from kinemimic.runtime import MonotonicClock, OperatorSettings, Runtime, RuntimeSettings
-        from kinemimic.sinks import MotionRecorder, close_all
+        from kinemimic.sinks import MotionRecorder, close_all, parse_sinks
 
         clock = MonotonicClock()
         source = make_source(self.source_spec, clock)
         pipeline = Pipeline(self.robot, PipelineSettings().with_mode(self.mode))
-        warm_up(pipeline)
+        pipeline.warm_up()
         self._recorder = MotionRecorder(self.robot, mode=self.mode, source=self.source_spec, recording=False)
-        sinks = build_sinks(self.sink_specs, self.robot, None, clock, self.mode, self.source_spec)
+        sinks = parse_sinks(self.sink_specs, self.robot, None, clock, self.mode, self.source_spec)
         try:
             settings = RuntimeSettings(operator=OperatorSettings(policy="first"))
             self._rt = Runtime(pipeline, source, [_Tap(self), self._recorder, *sinks], clock=clock, settings=settings)
@@ -372,14 +371,14 @@ class PlaySession:
         self._last_ui = 0.0
 
     def start(self) -> None:
-        from kinemimic.commands.run import build_sinks
         from kinemimic.runtime import MonotonicClock
         from kinemimic.runtime.player import MotionPlayer
+        from kinemimic.sinks import parse_sinks
 
         if not self.sink_specs:
             raise KinemimicError("no sink to play on")
         clock = MonotonicClock()
-        sinks = build_sinks(self.sink_specs, self.robot, None, clock, self.motion.mode, "studio")
+        sinks = parse_sinks(self.sink_specs, self.robot, None, clock, self.motion.mode, "studio")
         guarded = [_GuardSink(s, spec, self._fail) for s, spec in zip(sinks, self.sink_specs, strict=True)]
         self._player = MotionPlayer(self.motion, self.robot, [*guarded, _PlayTap(self)], clock=clock, speed=self.speed)
         self.state.running = True
