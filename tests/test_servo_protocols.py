@@ -14,9 +14,9 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from kinemimic.calibration import Calibration
 from kinemimic.errors import ConfigError, InputFormatError
 from kinemimic.servo import (
-    Calibration,
     DynamixelProtocol,
     MaestroProtocol,
     NativeProtocol,
