@@ -18,7 +18,7 @@ from numba import njit as _numba_njit
 from numba import prange
 from numba.core import caching
 
-__all__ = ["kernels_stamp", "njit", "prange"]
+__all__ = ["kernels_stamp", "njit", "plain", "prange"]
 
 _ROOT = Path(__file__).resolve().parent
 _MARK = "from kinemimic._jit import"
@@ -78,3 +78,12 @@ def njit(*args: Any, **kwargs: Any) -> Any:
     """``numba.njit``, cached on disk by default (``cache=True``) under the kernels' stamp."""
     kwargs.setdefault("cache", True)
     return _numba_njit(*args, **kwargs)
+
+
+def plain(record: Any) -> Any:
+    """``record`` with every NamedTuple in it turned into a plain tuple, for a kernel's arguments: numba types a
+    plain tuple of arrays in microseconds at each call but a NamedTuple only through Python, field by field
+    (about 0.1 ms for the pipeline's records). The kernels rebuild the named records inside, at no cost."""
+    if isinstance(record, tuple):
+        return tuple(plain(v) for v in record)
+    return record

@@ -18,8 +18,16 @@ import math
 import numpy as np
 
 from kinemimic._jit import njit
-from kinemimic.balance.records import Scratch
-from kinemimic.retarget.kernel import ankles_t, leg_solve_t
+from kinemimic.balance.records import (
+    BalanceParams,
+    LandingParams,
+    ModelParams,
+    Scratch,
+    SingleParams,
+    StanceParams,
+    TrustParams,
+)
+from kinemimic.retarget.kernel import LegGeometry, ankles_t, leg_solve_t
 from kinemimic.robot.fk_kernel import fk_pose, fk_scratch
 from kinemimic.vec import add, angle, axpy, cross, dot, norm, reject, scale, sub, unit, v3
 from kinemimic.vec import rotate as vrot
@@ -62,6 +70,13 @@ def _set(a, k, v):
     a[k, 0] = v[0]
     a[k, 1] = v[1]
     a[k, 2] = v[2]
+
+
+@njit(cache=True, inline="always")
+def params_from(t):
+    """The :class:`BalanceParams` from its plain tuple (``kinemimic._jit.plain``)."""
+    return BalanceParams(LegGeometry(*t[0]), ModelParams(*t[1]), SingleParams(*t[2]), StanceParams(*t[3]),
+                         TrustParams(*t[4]), LandingParams(*t[5]), t[6], t[7], t[8], t[9])  # fmt: skip
 
 
 @njit(cache=True)
@@ -682,10 +697,12 @@ def store(outs, i, res):
 
 
 @njit(cache=True)
-def balance_frames(q, t, heights, imu, has_imu, com, anc, state, p, out_stab, out_support, out_v, out_margin,
+def balance_frames(q, t, heights, imu, has_imu, com, anc, state, p_plain, out_stab, out_support, out_v, out_margin,
                    out_short, out_alpha, out_beta, out_gamma):  # fmt: skip
     """:func:`balance_frame` for each frame: q (T, n) balanced in place, the per-frame results into the
-    ``out_`` arrays (T,) (``out_v`` (T, 3)); ``state`` an array of one state record."""
+    ``out_`` arrays (T,) (``out_v`` (T, 3)); ``state`` an array of one state record; ``p_plain`` the
+    :class:`BalanceParams` as a plain tuple."""
+    p = params_from(p_plain)
     scr = scratch(p)
     st = state[0]
     outs = (out_stab, out_support, out_v, out_margin, out_short, out_alpha, out_beta, out_gamma)

@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from kinemimic._jit import plain
 from kinemimic.balance import kernel as balance_kernel
 from kinemimic.balance.records import balance_params, new_state
 from kinemimic.balance.settings import BalanceSettings
@@ -102,6 +103,8 @@ class Balancer:
             fk=robot.fk_params,
             anc_ids=self.anchor_ids,
         )
+        #: the same as plain tuples, as the compiled code takes them (``kinemimic._jit.plain``)
+        self.params_plain = plain(self.params)
 
     # ---------------------------------------------------------------------------------------------- support
 
@@ -129,7 +132,7 @@ class Balancer:
         sup = np.empty(T, np.int8)
         v = np.empty((T, 3))
         balance_kernel.balance_frames(
-            q, np.ascontiguousarray(t, dtype=np.float64), heights, imu, has_imu, com, anc, st.record, self.params,
+            q, np.ascontiguousarray(t, dtype=np.float64), heights, imu, has_imu, com, anc, st.record, self.params_plain,
             stab, sup, v, out["margin"], out["short"], out["alpha"], out["beta"], out["gamma"],
         )  # fmt: skip
         return BalanceResult(q, stab, com, sup, v, out["margin"], out["short"], out["alpha"], out["beta"],

@@ -12,6 +12,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from kinemimic._jit import plain
 from kinemimic.balance import Balancer, BalanceResult, BalanceSettings, BalanceState
 from kinemimic.errors import ConfigError, InputFormatError
 from kinemimic.filters import FilterSettings, MovingAverage, OutlierGate, VelocityLimit, window_samples
@@ -125,6 +126,7 @@ class Pipeline:
                 a.window > 1, a.windows, r.lower_rad, r.upper_rad, bool(f.velocity_limit), self._vel.v_max,
                 float(self.up_tau_s), r.fk_params, self._want,
             )  # fmt: skip
+            self._cfg_plain = plain(self._cfg)
         return self._cfg
 
     def reset(self, rate_hz: float | None = None) -> None:
@@ -175,13 +177,14 @@ class Pipeline:
         on = self.settings.balance.enabled
         has_imu = imu_rp is not None
         imu = np.ascontiguousarray(imu_rp, dtype=np.float64).reshape(T, 2) if has_imu else self._no_imu(T)
-        bal_t = pipeline_kernel.BalanceIO(on, imu, has_imu, self._bstate.record, self.balancer.params, self.calibration,
-                                          bout)  # fmt: skip
+        # plain tuples at the compiled call (kinemimic._jit.plain): the kernel rebuilds the named records
+        bal_t = (on, imu, has_imu, self._bstate.record, self.balancer.params_plain, self.calibration, tuple(bout))
         front = pipeline_kernel.front_frames_parallel if T >= self.parallel_from else pipeline_kernel.front_frames
         g, a, v = self._gate, self._avg, self._vel
-        state = pipeline_kernel.FrontState(g.last_p, g.last_t, g.jumps, self._branch, a.buf, a.pos, v.state_q,
-                                           v.state_t, self._up_state)  # fmt: skip
-        g.rejected += front(P, t, self._mode == "mirror", self._front_cfg(), state, out, bal_t)
+        # in FrontState's order
+        state = (g.last_p, g.last_t, g.jumps, self._branch, a.buf, a.pos, v.state_q, v.state_t, self._up_state)
+        self._front_cfg()
+        g.rejected += front(P, t, self._mode == "mirror", self._cfg_plain, state, tuple(out), bal_t)
         if on:
             bq, cmd, stab, sup, vv, margin, short, alpha, beta, gamma = bout
             bal = BalanceResult(bq, stab, com, sup, vv, margin, short, alpha, beta, gamma)

@@ -14,9 +14,10 @@ import numpy as np
 
 from kinemimic._jit import njit, prange
 from kinemimic.balance.kernel import balance_frame, store
+from kinemimic.balance.kernel import params_from as balance_params_from
 from kinemimic.balance.kernel import scratch as balance_scratch
 from kinemimic.filters import average_frame, gate_frame, velocity_frame
-from kinemimic.retarget.kernel import plain_params, retarget_parts, select_branches
+from kinemimic.retarget.kernel import RetargetParams, retarget_parts, select_branches
 from kinemimic.robot.fk_kernel import fk_pose, fk_scratch
 from kinemimic.skeleton import MIRROR_INDEX, Joint
 
@@ -135,6 +136,12 @@ class BalanceIO(NamedTuple):
     out: BalanceOut
 
 
+@njit(cache=True, inline="always")
+def _balance_io(t):
+    """The :class:`BalanceIO` from its plain tuple."""
+    return BalanceIO(t[0], t[1], t[2], t[3], balance_params_from(t[4]), t[5], BalanceOut(*t[6]))
+
+
 @njit(cache=True)
 def _balance_one(i, q, t, heights, com, anc, limited, lower, upper, bal, scr):
     """Frame i through the balance stage (§5), then the limits (eq. 1) and the calibration offsets (§6.1):
@@ -210,9 +217,12 @@ def front_frames(P, t, mirror, cfg, state, out, bal):
     of joints ``want`` ``out_anc`` (T, k, 3) (``fk``: ``RobotModel.fk_params``). Returns the number of rejected
     joints. ``cfg``, ``state`` and ``out`` are :class:`FrontConfig`, :class:`FrontState` and :class:`FrontOut`;
     with ``bal`` (:class:`BalanceIO`) on, each frame then goes through the balance stage, the limits and the
-    calibration (:func:`_balance_one`).
+    calibration (:func:`_balance_one`). All four come as plain tuples (``kinemimic._jit.plain``): numba types
+    those fast at each call; the named records are rebuilt here.
     """
-    max_speed, margin, persist, rp, avg_on, windows, lower, upper, vel_on, v_max, up_tau, fk, want = cfg
+    max_speed, margin, persist, rp_plain, avg_on, windows, lower, upper, vel_on, v_max, up_tau, fk, want = cfg
+    rp = RetargetParams(*rp_plain)
+    bal = _balance_io(bal)
     gate_last, gate_t, gate_count, branch_state, avg_buf, avg_pos, vel_q, vel_t, up_st = state
     out_pg, out_mask, out_raw, out_q, out_limited, out_heights, out_com, out_anc = out
     qpos = fk[11].copy()
@@ -249,7 +259,9 @@ def front_frames_parallel(P, t, mirror, cfg, state, out, bal):
     """:func:`front_frames` for a whole recording on every core: the same per-frame functions, the stateless
     ones (mirror, the retargeting but for the arms' branch choice, the forward kinematics) spread over the
     frames, the stateful ones (gate, branch choice, filters, up) in order. Same arguments, same results."""
-    max_speed, margin, persist, rp, avg_on, windows, lower, upper, vel_on, v_max, up_tau, fk, want = cfg
+    max_speed, margin, persist, rp_plain, avg_on, windows, lower, upper, vel_on, v_max, up_tau, fk, want = cfg
+    rp = RetargetParams(*rp_plain)
+    bal = _balance_io(bal)
     gate_last, gate_t, gate_count, branch_state, avg_buf, avg_pos, vel_q, vel_t, up_st = state
     out_pg, out_mask, out_raw, out_q, out_limited, out_heights, out_com, out_anc = out
     T = P.shape[0]
@@ -258,7 +270,6 @@ def front_frames_parallel(P, t, mirror, cfg, state, out, bal):
     for i in range(T):
         rejected += gate_frame(P[i], t[i], gate_last, gate_t, gate_count, max_speed, margin, persist, out_pg[i],
                                out_mask[i])  # fmt: skip
-    rp_plain = plain_params(rp)  # a parallel loop cannot take the NamedTuple
     pm_all = np.empty((T, 20, 3))
     cand = np.empty((T, 2, 6))
     chunk = 64

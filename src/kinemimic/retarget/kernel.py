@@ -306,17 +306,6 @@ class RetargetParams(NamedTuple):
     hysteresis: float
 
 
-@njit(cache=True, inline="always")
-def plain_params(rp):
-    """``rp`` (:class:`RetargetParams`) as a plain tuple in field order, for :func:`retarget_parts` inside a
-    numba parallel loop, which cannot take a NamedTuple."""
-    return (
-        rp.standing, rp.arm_idx, rp.arm_w, rp.arm_u0, rp.arm_f0, rp.arm_lo, rp.arm_hi, rp.leg_idx, rp.leg_w,
-        rp.leg_lo, rp.leg_hi, rp.leg_t0, rp.leg_s0, rp.leg_n0, rp.leg_L, rp.trunk_idx, rp.trunk_w, rp.neck_idx,
-        rp.neck_w, rp.neck_lo, rp.neck_hi, rp.eyes_cam, rp.R_cam_robot, rp.max_lean, rp.leg_bias, rp.hysteresis
-    )
-
-
 @njit(cache=True)
 def retarget_parts(p, head_cam, ph, rp, look_at, q_row, cand_row):
     """The stateless part of a frame: joint angles ``q_row`` (n,) but for the arms, whose two solution
@@ -441,8 +430,10 @@ def retarget_frame(p, head_cam, ph, cand_row, rp, look_at, branch_state, q_row, 
 
 
 @njit(cache=True)
-def solve_frames(P, head_cam, rp, look_at, branch_state, q_out, branch_out):
-    """:func:`retarget_frame` for each frame of P (T, 20, 3) into q_out (T, n), branch_out (T, 2)."""
+def solve_frames(P, head_cam, rp_plain, look_at, branch_state, q_out, branch_out):
+    """:func:`retarget_frame` for each frame of P (T, 20, 3) into q_out (T, n), branch_out (T, 2); ``rp_plain``
+    the :class:`RetargetParams` as a plain tuple (``kinemimic._jit.plain``)."""
+    rp = RetargetParams(*rp_plain)
     ph = np.empty((20, 3))
     cand = np.empty((2, 6))
     for t in range(P.shape[0]):

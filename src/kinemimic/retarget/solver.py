@@ -30,6 +30,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from kinemimic._jit import plain
 from kinemimic.errors import RobotProfileError
 from kinemimic.retarget import kernel
 from kinemimic.retarget.geometry import cross, dot, normalize, rotate
@@ -214,6 +215,7 @@ class Retargeter:
             float(np.deg2rad(st.max_head_lean_deg)), float(np.deg2rad(st.leg_pitch_bias_deg)),
             float(np.deg2rad(st.branch_hysteresis_deg)),
         )  # fmt: skip
+        self._params_plain = plain(self.params)
 
     # ------------------------------------------------------------------------------------------------ public
 
@@ -233,7 +235,7 @@ class Retargeter:
         q = np.empty((T, self.robot.n))
         branch = np.empty((T, 2), np.int8)
         bstate = np.array([(state.branch.get(s, -1) if state is not None else -1) for s in ("l", "r")], np.int64)
-        kernel.solve_frames(P, head_cam, self.params, mode == "mirror", bstate, q, branch)
+        kernel.solve_frames(P, head_cam, self._params_plain, mode == "mirror", bstate, q, branch)
         if state is not None:
             state.branch["l"], state.branch["r"] = int(bstate[0]), int(bstate[1])
         lo, hi = self.robot.lower_rad, self.robot.upper_rad
