@@ -278,7 +278,7 @@ def test_interrupted_run_resumes_without_redoing(cluster, shared: Path, tmp_path
     first = _records(out)
     assert 1 <= len(first) < len(files), "the run was not interrupted in the middle"
     r = _batch(*args, "--json")
-    assert r.returncode == 0, r.stderr
+    assert r.returncode == 0, r.stderr + r.stdout
     s = json.loads(r.stdout)
     assert s["jobs"] == len(files) and s["reused"] == len(first) and s["done"] == len(files) - len(first)
     second = _records(out)

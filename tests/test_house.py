@@ -4,6 +4,7 @@ the examples run."""
 
 from __future__ import annotations
 
+import argparse
 import ast
 import importlib.util
 import os
@@ -14,7 +15,7 @@ from pathlib import Path
 
 import pytest
 
-from kinemimic.cli import COMMAND_MODULES, main
+from kinemimic.cli import COMMAND_MODULES, build_parser, main
 from kinemimic.errors import RobotProfileError
 from kinemimic.robot.model import ROBOTS_DIR, RobotModel
 
@@ -105,9 +106,16 @@ def test_a_kernel_changed_in_another_module_is_recompiled(tmp_path: Path) -> Non
     assert run() == "6.0"
 
 
-@pytest.mark.parametrize("command", COMMAND_MODULES)
-def test_every_command_answers_help(command: str, capsys: pytest.CaptureFixture[str]) -> None:
-    name = command.replace("_", "-")
+def _command_names() -> list[str]:
+    """The subcommands as the parser knows them (one per module in ``COMMAND_MODULES``)."""
+    sub = next(a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction))
+    names = list(sub.choices)
+    assert len(names) == len(COMMAND_MODULES)
+    return names
+
+
+@pytest.mark.parametrize("name", _command_names())
+def test_every_command_answers_help(name: str, capsys: pytest.CaptureFixture[str]) -> None:
     with pytest.raises(SystemExit) as exc:
         main([name, "--help"])
     assert exc.value.code == 0

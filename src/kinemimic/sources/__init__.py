@@ -175,17 +175,23 @@ def _is_number(tok: str) -> bool:
 
 
 def detect_format(path: str | Path) -> str:
-    """The format of ``path`` (one of :data:`FORMATS`), judged from its first lines, not its name.
+    """The format of ``path`` (one of :data:`FORMATS`), judged from its first lines, not its name (but a video).
 
     - ``HIERARCHY`` first: ``"bvh"``;
     - numeric lines of 81 values (timestamp + 20 x (x y z w)): ``"msrc12"``;
     - numeric lines of 61 values (frame id + 20 x (x y z)): ``"utkinect"``;
     - numeric lines of 4 values (x y z confidence): ``"msr_action3d"``;
     - a first line of one integer (the frame count): ``"ntu_rgbd"``;
-    - a JSON object with ``"skeletons"`` near its start: ``"nw_ucla"``.
+    - a JSON object with ``"skeletons"`` near its start: ``"nw_ucla"``;
+    - a file named as a video (``.mp4``, ``.avi``, ``.webm``, ``.mov``, ``.mkv``): ``"video"``, read through the
+      pose model.
 
     Raises InputFormatError (naming the file) for anything else.
     """
+    from kinemimic.sources.video import is_video
+
+    if is_video(path):
+        return "video"
     p = Path(path)
     head = _head_lines(p)
     first_no, first = head[0]
