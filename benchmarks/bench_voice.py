@@ -1,134 +1,156 @@
-"""Voice-command benchmark: accuracy, false triggers and decode time on espeak-ng speech.
+"""Voice-command benchmark: the confusion matrix, false triggers and decode time.
 
-``python benchmarks/bench_voice.py [--voices en-us,en-gb,...] [--noise clean,pink20,white20] [--json]``
+``python benchmarks/bench_voice.py [--set held-out|tuning|all] [--rates 110,150,180] [--noise clean,pink20,...]
+[--json]``
 
-Synthesizes every command phrase in each voice at 120/140/160 words per minute and a set of non-command
-sentences (near misses included), adds noise, and decodes all of it with :class:`kinemimic.voice.Recognizer`
-in this process. Needs espeak-ng on PATH and pocketsphinx installed.
+Every spoken form of every command (``kinemimic.voice.DEFAULT_PHRASES``) is synthesized by each espeak-ng voice
+of the set at each rate and with each noise condition (``kinemimic.voice_corpus``), and decoded by
+:class:`kinemimic.voice.Recognizer` in this process. Non-command speech: the synthetic sentences (each in one
+voice of the set, rate and noise by turns) and the real people's clips in the shared folder whose speakers
+belong to the set (a clip of "stop" is the stop command). Needs espeak-ng and sox on PATH, pocketsphinx
+installed, and the shared folder for the real clips.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import shutil
-import subprocess
 import sys
-import tempfile
 import time
-from collections import defaultdict
-from pathlib import Path
+from collections import Counter
 
-import numpy as np
+from kinemimic import voice
+from kinemimic import voice_corpus as vc
+from kinemimic.shared import shared_dir
 
-from kinemimic.voice_corpus import NON_COMMANDS
-
-VOICES = "en-us,en-us+m3,en-us+f2,en-us+f4,en-gb"
-SPEEDS = (120, 140, 160)
-#: Reported apart: known to be confused by the en-us model on synthetic voices.
-HARD_NEAR_MISSES = ("show off", "robot stopped", "turn it off")
+NONE = "none"
 
 
-def _noise(x: np.ndarray, kind: str, seed: int) -> np.ndarray:
-    if kind == "clean":
-        return x
-    name, snr = kind.rstrip("0123456789"), float(kind[len(kind.rstrip("0123456789")) :] or 20)
-    rng = np.random.default_rng(seed)
-    n = rng.standard_normal(len(x))
-    if name == "pink":
-        spec = np.fft.rfft(n)
-        k = np.arange(len(spec), dtype=np.float64)
-        k[0] = 1.0
-        n = np.fft.irfft(spec / np.sqrt(k), len(x))
-    elif name != "white":
-        raise SystemExit(f"--noise {kind}: use clean, pinkDB or whiteDB")
-    n /= np.std(n)
-    xf = x.astype(np.float64)
-    power = float(np.mean(xf[np.abs(xf) > 0.02 * np.abs(xf).max()] ** 2))
-    return np.clip(xf + n * np.sqrt(power / 10 ** (snr / 10)), -32768, 32767).astype(np.int16)
+def confusion(pairs: list[tuple[str, str | None]], ids: list[str]) -> dict[str, dict[str, int]]:
+    """``{said: {recognised or "none": count}}`` over all ``ids`` (rows and columns)."""
+    counts = Counter((said, got or NONE) for said, got in pairs)
+    return {a: {b: counts[(a, b)] for b in [*ids, NONE]} for a in ids}
+
+
+def format_matrix(m: dict[str, dict[str, int]]) -> str:
+    """The matrix as a fixed-width table, rows = said, columns = recognised as."""
+    cols = list(next(iter(m.values())))
+    w = max(len(c) for c in cols) + 1
+    lines = ["said \\ heard".ljust(16) + "".join(c.rjust(w) for c in cols)]
+    lines += [a.ljust(16) + "".join(str(m[a][c]).rjust(w) for c in cols) for a in m]
+    return "\n".join(lines)
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Print accuracy, false triggers and ms per utterance; 0 when espeak-ng and pocketsphinx are there."""
+    """Print the figures; 0 when espeak-ng, sox and pocketsphinx are there."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--voices", default=VOICES, help=f"espeak-ng voices (default {VOICES})")
-    ap.add_argument("--noise", default="clean,pink20,white20", help="conditions (default clean,pink20,white20)")
+    ap.add_argument("--set", choices=("held-out", "tuning", "all"), default="held-out", help="voices and speakers")
+    ap.add_argument("--rates", default=",".join(map(str, vc.RATES)), help="words per minute")
+    ap.add_argument("--noise", default=",".join(vc.NOISES), help="conditions (clean, pink20, white20, brown10, ...)")
     ap.add_argument("--json", action="store_true", help="print the figures as one JSON object")
     args = ap.parse_args(argv)
-    espeak = shutil.which("espeak-ng")
-    if espeak is None:
-        print("bench_voice: espeak-ng is not on PATH (apt-get install espeak-ng)", file=sys.stderr)
-        return 2
-    from kinemimic import voice
-
-    voices, conds = args.voices.split(","), args.noise.split(",")
+    voices = {
+        "held-out": vc.HELD_OUT_VOICES,
+        "tuning": vc.TUNING_VOICES,
+        "all": vc.TUNING_VOICES + vc.HELD_OUT_VOICES,
+    }[args.set]
+    rates = [int(r) for r in args.rates.split(",")]
+    conds = args.noise.split(",")
     rec = voice.Recognizer()
-    stats: dict[str, list[int]] = defaultdict(lambda: [0, 0])
-    false, hard, misses, decode_s, n_utt = [], [], [], 0.0, 0
-    with tempfile.TemporaryDirectory() as tmp:
+    ids = list(voice.DEFAULT_PHRASES)
+    pairs: list[tuple[str, str | None]] = []
+    per_phrase: dict[str, list[int]] = {}
+    wrong, false_syn, false_real, hard = [], [], [], []
+    decode_s, n_utt, seed = 0.0, 0, 0
 
-        def say(text: str, v: str, wpm: int) -> np.ndarray:
-            out = Path(tmp) / "u.wav"
-            subprocess.run([espeak, "-v", v, "-s", str(wpm), "-w", str(out), text], check=True, capture_output=True)
-            return voice.read_wav(out)
+    def decode(x) -> voice.Recognition:
+        nonlocal decode_s, n_utt
+        t0 = time.perf_counter()
+        r = rec.recognize(x)
+        decode_s += time.perf_counter() - t0
+        n_utt += 1
+        return r
 
-        def decode(x: np.ndarray) -> voice.Recognition:
-            nonlocal decode_s, n_utt
-            t0 = time.perf_counter()
-            r = rec.recognize(x)
-            decode_s += time.perf_counter() - t0
-            n_utt += 1
-            return r
-
-        seed = 0
-        for cid, phrases in voice.DEFAULT_PHRASES.items():
+    for cid, phrases in voice.DEFAULT_PHRASES.items():
+        for phrase in phrases:
             for v in voices:
-                for wpm in SPEEDS:
-                    clean = say(phrases[0], v, wpm)
+                for wpm in rates:
+                    clean = vc.synthesize(phrase, v, wpm)
                     for c in conds:
                         seed += 1
-                        r = decode(_noise(clean, c, seed))
-                        ok = r.command == cid
-                        for key in ("all", f"voice {v}", f"noise {c}", f"command {cid}"):
-                            stats[key][0] += ok
-                            stats[key][1] += 1
-                        if not ok:
-                            misses.append(f"{cid}/{v}/{wpm}/{c} -> {r.command} ({r.text!r} {r.reason})")
-        n_non = 0
-        for i, sentence in enumerate(NON_COMMANDS + HARD_NEAR_MISSES):
-            for j, v in enumerate(voices):
-                clean = say(sentence, v, SPEEDS[(i + j) % len(SPEEDS)])
-                for c in conds:
-                    seed += 1
-                    r = decode(_noise(clean, c, seed))
-                    if sentence in HARD_NEAR_MISSES:
-                        hard.append(r.command is not None)
-                        continue
-                    n_non += 1
-                    if r.command is not None:
-                        false.append(f"{sentence!r}/{v}/{c} -> {r.command}")
+                        r = decode(vc.add_noise(clean, c, seed))
+                        pairs.append((cid, r.command))
+                        per_phrase.setdefault(phrase, [0, 0])
+                        per_phrase[phrase][0] += r.command == cid
+                        per_phrase[phrase][1] += 1
+                        if r.command != cid:
+                            wrong.append(f"{phrase!r} {v} {wpm} {c} -> {r.command} ({r.text!r} {r.reason})")
+    for i, sentence in enumerate(vc.NON_COMMANDS + vc.HARD_NEAR_MISSES):
+        v, wpm, c = voices[i % len(voices)], rates[i % len(rates)], conds[i % len(conds)]
+        r = decode(vc.add_noise(vc.synthesize(sentence, v, wpm), c, 10_000 + i))
+        if sentence in vc.HARD_NEAR_MISSES:
+            hard.append(f"{sentence!r} -> {r.command}")
+        elif r.command is not None:
+            false_syn.append(f"{sentence!r} {v} {wpm} {c} -> {r.command} ({r.text!r})")
+    shared = shared_dir()
+    clips = [] if shared is None else vc.real_clips(shared)
+    if args.set != "all":
+        clips = [k for k in clips if vc.is_held_out_speaker(k.speaker) == (args.set == "held-out")]
+    real_pairs: list[tuple[str, str | None]] = []
+    for k in clips:
+        r = decode(voice.read_wav(k.path))
+        if k.command is not None:
+            real_pairs.append((k.command, r.command))
+        elif r.command is not None:
+            false_real.append(f"{k.path.name} -> {r.command} ({r.text!r})")
+    matrix = confusion(pairs, ids)
+    commands = [c for c in ids if c != voice.CONFIRM]
+    n_cmd = len(pairs)
     figures = {
-        "accuracy": stats["all"][0] / stats["all"][1],
-        "command_utterances": stats["all"][1],
-        "false_triggers": len(false),
-        "non_command_utterances": n_non,
-        "hard_near_miss_triggers": f"{sum(hard)}/{len(hard)}",
+        "set": args.set,
+        "voices": list(voices),
+        "rates": rates,
+        "noise": conds,
+        "confusion": matrix,
+        "recognised": sum(a == b for a, b in pairs) / max(n_cmd, 1),
+        "command_utterances": n_cmd,
+        "wrong_command": sum(b is not None and a != b for a, b in pairs),
+        "per_phrase": {p: v[0] / v[1] for p, v in per_phrase.items()},
+        "synthetic_non_commands": len(vc.NON_COMMANDS),
+        "synthetic_false_triggers": len(false_syn),
+        "real_stop_clips": len(real_pairs),
+        "real_stop_recognised": sum(b == "stop" for _a, b in real_pairs),
+        "real_stop_wrong": sum(b not in (None, "stop") for _a, b in real_pairs),
+        "real_non_command_clips": sum(k.command is None for k in clips),
+        "real_false_triggers": len(false_real),
+        "hard_near_misses": hard,
         "ms_per_utterance": 1000.0 * decode_s / max(n_utt, 1),
-        "breakdown": {k: v[0] / v[1] for k, v in sorted(stats.items()) if k != "all"},
+        "commands_acted_on": commands,
     }
     if args.json:
         print(json.dumps(figures, indent=2))
         return 0
-    print(f"accuracy        {figures['accuracy']:.3f}  ({stats['all'][0]}/{stats['all'][1]} command utterances)")
-    print(f"false triggers  {len(false)}  (of {n_non} non-command utterances)")
-    print(f"hard near misses triggered {figures['hard_near_miss_triggers']}  ({', '.join(HARD_NEAR_MISSES)})")
-    print(f"decode          {figures['ms_per_utterance']:.1f} ms per utterance")
-    for k, v in figures["breakdown"].items():
-        print(f"  {k:28s} {v:.3f}")
-    for m in misses:
-        print(f"  miss  {m}")
-    for f in false:
-        print(f"  FALSE {f}")
+    print(f"voices ({args.set}): {', '.join(voices)}; rates {rates}; noise {conds}")
+    print(format_matrix(matrix))
+    print(
+        f"recognised {figures['recognised']:.3f} of {n_cmd} command utterances; "
+        f"as another command: {figures['wrong_command']}"
+    )
+    print(
+        f"synthetic non-command sentences: {len(false_syn)} false triggers of {len(vc.NON_COMMANDS)}; "
+        f"real non-command clips: {len(false_real)} of {figures['real_non_command_clips']}; "
+        f"real stop clips: {figures['real_stop_recognised']}/{len(real_pairs)} stop, "
+        f"{figures['real_stop_wrong']} another command"
+    )
+    print(f"decode {figures['ms_per_utterance']:.1f} ms per utterance")
+    for p, v in figures["per_phrase"].items():
+        print(f"  {p:18s} {v:.3f}")
+    for line in wrong:
+        print(f"  miss  {line}")
+    for line in false_syn + false_real:
+        print(f"  FALSE {line}")
+    for line in hard:
+        print(f"  near  {line}")
     return 0
 
 

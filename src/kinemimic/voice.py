@@ -32,7 +32,7 @@ import tempfile
 import threading
 import time
 from collections.abc import Callable, Iterable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -48,8 +48,8 @@ FRAME_RATE = 100
 
 #: Command id -> phrases that say it. ``confirm`` is internal: the gate consumes it and never emits it.
 DEFAULT_PHRASES: dict[str, tuple[str, ...]] = {
-    "stop": ("robot stop",),
-    "start": ("robot start",),
+    "stop": ("stop", "robot stop"),
+    "start": ("begin", "robot begin"),
     "switch_operator": ("switch operator",),
     "off": ("turn off",),
     "show_mode": ("show mode",),
@@ -73,6 +73,13 @@ _MAX_UNEXPLAINED_FRAMES = 20
 # senone of each frame): centre and width of the logistic, from the score spread of synthetic commands.
 _SCORE_CENTRE = -35.0
 _SCORE_WIDTH = 5.0
+
+# Words the garbage loop holds besides the command words (none by default: short common words, "a", "oh", "the",
+# chained, out-score espeak-ng's and real people's commands alike; the phone-loop margin does their work).
+FILLER_WORDS: tuple[str, ...] = ()
+# Minimum phone-loop margin (see Recognizer.recognize): the command path's acoustic score per frame minus that
+# of a free phone loop on the same audio, natural log units per 10 ms frame.
+MIN_MARGIN = -1.0
 
 _ID_RE = re.compile(r"^[a-z][a-z0-9_]*$")
 _WORD_RE = re.compile(r"^[a-z']+$")
@@ -150,7 +157,7 @@ def load_phrases(path: str | Path) -> dict[str, tuple[str, ...]]:
 def build_jsgf(phrases: Mapping[str, Iterable[str]]) -> str:
     """The JSGF grammar: the command phrases, or a loop over every word they use (the garbage model)."""
     texts = [p for ps in phrases.values() for p in ps]
-    vocab = sorted({w for p in texts for w in p.split()})
+    vocab = sorted({w for p in texts for w in p.split()} | set(FILLER_WORDS))
     return (
         "#JSGF V1.0;\n"
         "grammar kinemimic;\n"
@@ -175,6 +182,7 @@ class Recognition:
     confidence: float
     text: str
     reason: str = ""
+    margin: float = math.nan
 
 
 def _loud_frames(samples: np.ndarray) -> np.ndarray:
@@ -203,6 +211,7 @@ class Recognizer:
         phrases: Mapping[str, str | Iterable[str]] | None = None,
         *,
         min_confidence: float = MIN_CONFIDENCE,
+        min_margin: float = MIN_MARGIN,
         strict: Mapping[str, float] | None = None,
         model_dir: str | Path | None = None,
         dictionary: str | Path | None = None,
@@ -212,6 +221,7 @@ class Recognizer:
         if not 0.0 <= min_confidence <= 1.0:
             raise ConfigError(f"--min-confidence {min_confidence}: must be within [0, 1]")
         self.min_confidence = float(min_confidence)
+        self.min_margin = float(min_margin)
         self.strict = dict(STRICT_CONFIDENCE if strict is None else strict)
         model_root = Path(ps.get_model_path()) / "en-us"
         hmm = Path(model_dir) if model_dir else model_root / "en-us"
@@ -236,6 +246,10 @@ class Recognizer:
             self._decoder.add_jsgf_string("commands", self.jsgf)
         except (RuntimeError, ValueError) as exc:  # pragma: no cover - phrases are validated above
             raise ConfigError(f"voice: grammar rejected by pocketsphinx: {exc}") from exc
+        try:
+            self._decoder.add_allphone_file("phones", str(model_root / "en-us-phone.lm.bin"))
+        except (RuntimeError, ValueError) as exc:
+            raise ConfigError(f"voice: cannot load the phone loop: {exc}") from exc
         self._decoder.activate_search("commands")
         self._by_text = {p: cid for cid, ps_ in self.phrases.items() for p in ps_}
         self._log_base = math.log(float(self._decoder.config["logbase"]))
@@ -255,12 +269,7 @@ class Recognizer:
             return Recognition(None, 0.0, "", "no speech")
         loud = _loud_frames(x)
         with self._lock:
-            d = self._decoder
-            d.start_utt()
-            d.process_raw(x.tobytes(), full_utt=True)
-            d.end_utt()
-            hyp = d.hyp()
-            segs = list(d.seg()) if hyp is not None else []
+            hyp, segs = self._decode("commands", x)
         if hyp is None:
             return Recognition(None, 0.0, "", "no hypothesis")
         words: list[str] = []
@@ -273,7 +282,7 @@ class Recognizer:
                     unexplained += int(loud[s.start_frame : s.end_frame + 1].sum())
                 continue
             words.append(s.word.split("(")[0])
-            score += math.log(max(s.ascore, 1e-300)) / self._log_base
+            score += self._ascore(s)
             word_frames += s.end_frame - s.start_frame + 1
         text = " ".join(words)
         cid = self._by_text.get(text)
@@ -281,11 +290,34 @@ class Recognizer:
             return Recognition(None, 0.0, text, "not a command")
         per_frame = score / max(word_frames, 1)
         confidence = 1.0 / (1.0 + math.exp(-(per_frame - _SCORE_CENTRE) / _SCORE_WIDTH))
+        # The phone loop: the best any sequence of phones does on the same audio. A command that is really
+        # there scores close to it; other speech forced onto a command scores far below.
+        path = sum(self._ascore(s) for s in segs)
+        with self._lock:
+            _phyp, psegs = self._decode("phones", x)
+        free = sum(self._ascore(s) for s in psegs)
+        margin = (path - free) / max(word_frames, 1)
+        rec = Recognition(cid, confidence, text, "", margin)
         if unexplained > _MAX_UNEXPLAINED_FRAMES:
-            return Recognition(None, confidence, text, f"{unexplained} loud frames outside the command")
+            return replace(rec, command=None, reason=f"{unexplained} loud frames outside the command")
         if confidence < self.threshold(cid):
-            return Recognition(None, confidence, text, f"confidence below {self.threshold(cid):.2f}")
-        return Recognition(cid, confidence, text)
+            return replace(rec, command=None, reason=f"confidence below {self.threshold(cid):.2f}")
+        if margin < self.min_margin:
+            return replace(rec, command=None, reason=f"phone-loop margin {margin:.1f} below {self.min_margin:g}")
+        return rec
+
+    def _decode(self, search: str, x: np.ndarray) -> tuple[object, list]:
+        d = self._decoder
+        d.activate_search(search)
+        d.start_utt()
+        d.process_raw(x.tobytes(), full_utt=True)
+        d.end_utt()
+        hyp = d.hyp()
+        return hyp, (list(d.seg()) if hyp is not None else [])
+
+    def _ascore(self, seg) -> float:
+        """A segment's acoustic log score (log base of the decoder)."""
+        return math.log(max(seg.ascore, 1e-300)) / self._log_base
 
 
 def _as_int16(samples: np.ndarray) -> np.ndarray:

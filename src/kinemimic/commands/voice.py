@@ -17,9 +17,10 @@ import time
 from kinemimic.errors import ConfigError
 
 DESCRIPTION = """\
-Offline spoken commands (pocketsphinx, bundled en-us model). Phrases: robot stop, robot start, switch operator,
-turn off (then "confirm" within a few seconds, live), show mode, mirror mode; --phrases FILE (JSON: id ->
-phrase or list) replaces them. With WAV files: one utterance per file, the result per file (--json: one object
+Offline spoken commands (pocketsphinx, bundled en-us model). Phrases: stop (or robot stop), begin (or robot
+begin), switch operator, turn off (then "confirm" within a few seconds, live), show mode, mirror mode;
+--list-phrases prints them (--json: {"commands": {id: [phrase, ...]}}); --phrases FILE (JSON: id -> phrase or
+list) replaces them. With WAV files: one utterance per file, the result per file (--json: one object
 {"results": [{"file", "command", "confidence"}]} on stdout). Without files: listen on the microphone.
 """
 
@@ -35,6 +36,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("files", nargs="*", metavar="FILE.wav", help="WAV files, one utterance each")
     p.add_argument("--json", action="store_true", help="print one JSON object with the results")
     p.add_argument("--phrases", metavar="FILE", help="JSON file mapping command ids to phrases")
+    p.add_argument("--list-phrases", action="store_true", help="print each command id with its spoken forms")
     p.add_argument(
         "--min-confidence",
         type=float,
@@ -65,11 +67,26 @@ def run(args: argparse.Namespace) -> int:
     """Run the command; 0 on success (bad input raises and the CLI exits 2)."""
     if args.duration is not None and not args.duration > 0:
         raise ConfigError(f"--duration {args.duration}: must be > 0 s")
+    if args.list_phrases:
+        return _list_phrases(args)
     if args.files:
         return _run_files(args)
     if args.json:
         raise ConfigError("--json: needs WAV files (live listening prints one command per line)")
     return _run_live(args)
+
+
+def _list_phrases(args: argparse.Namespace) -> int:
+    from kinemimic import voice
+
+    phrases = voice.load_phrases(args.phrases) if args.phrases else voice.normalize_phrases(None)
+    if args.json:
+        json.dump({"commands": {cid: list(ps) for cid, ps in phrases.items()}}, sys.stdout, separators=(",", ":"))
+        sys.stdout.write("\n")
+    else:
+        for cid, ps in phrases.items():
+            print(f"{cid}: {' | '.join(ps)}")
+    return 0
 
 
 def _run_files(args: argparse.Namespace) -> int:
