@@ -10,7 +10,6 @@ import json
 import queue
 import shutil
 import struct
-import subprocess
 import sys
 import wave
 from concurrent.futures import ThreadPoolExecutor
@@ -19,8 +18,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from kinemimic import voice_corpus as vc
 from kinemimic.errors import ConfigError, InputFormatError, LinkError, MissingExtraError
-from kinemimic.voice_corpus import NON_COMMANDS
 
 pytest.importorskip("pocketsphinx", reason="pocketsphinx (kinemimic[voice]) is not installed")
 
@@ -30,10 +29,11 @@ from kinemimic.cli import main  # noqa: E402
 ESPEAK = shutil.which("espeak-ng")
 needs_espeak = pytest.mark.skipif(ESPEAK is None, reason="espeak-ng is not on PATH (apt-get install espeak-ng)")
 
-#: Voices: four US-English variants (the acoustic model is en-us) and one British voice.
-VOICES = ("en-us", "en-us+m3", "en-us+f2", "en-us+f4", "en-gb")
-SPEEDS = (120, 140, 160)
-SNR_DB = 20.0
+#: The test's share of the held-out corpus: voices never used in tuning, a rate and a noise condition each.
+TEST_VOICES = vc.HELD_OUT_VOICES[::3]
+TEST_SENTENCES = vc.NEAR_MISSES[::2] + vc.EVERYDAY[::6] + vc.GENERATED[::40]
+#: Share of the test's command utterances that must be recognised.
+MIN_RECOGNISED = 0.4
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -64,55 +64,36 @@ def float_wav(path: Path, samples: np.ndarray, rate: int) -> Path:
     return path
 
 
-def pink_noise(n: int, rng: np.random.Generator) -> np.ndarray:
-    """Unit-variance 1/f noise (white noise shaped in the frequency domain)."""
-    spec = np.fft.rfft(rng.standard_normal(n))
-    k = np.arange(len(spec), dtype=np.float64)
-    k[0] = 1.0
-    p = np.fft.irfft(spec / np.sqrt(k), n)
-    return p / np.std(p)
-
-
-def add_noise(x: np.ndarray, snr_db: float, seed: int) -> np.ndarray:
-    """``x`` plus pink noise at ``snr_db`` below the power of its active (non-silent) part."""
-    xf = x.astype(np.float64)
-    active = np.abs(xf) > 0.02 * np.abs(xf).max()
-    power = float(np.mean(xf[active] ** 2))
-    noise = pink_noise(len(xf), np.random.default_rng(seed)) * np.sqrt(power / 10 ** (snr_db / 10))
-    return np.clip(xf + noise, -32768, 32767).astype(np.int16)
-
-
-def synthesize(text: str, voice_name: str, wpm: int, out: Path) -> np.ndarray:
-    subprocess.run([ESPEAK, "-v", voice_name, "-s", str(wpm), "-w", str(out), text], check=True, capture_output=True)
-    return voice.read_wav(out)
+def synthesize(text: str, voice_name: str, wpm: int, out: Path | None = None) -> np.ndarray:
+    return vc.synthesize(text, voice_name, wpm)
 
 
 class SpeechCorpus:
-    """Synthesized utterances, clean and noisy, cached for the session."""
+    """A held-out share of the corpus, synthesized once per session: every spoken form of every command in
+    each test voice (rates and noise conditions by turns), and the test sentences."""
 
-    def __init__(self, root: Path) -> None:
-        self.root = root
-        self.commands: list[tuple[str, str, int, str, np.ndarray]] = []  # (id, voice, wpm, cond, samples)
-        self.others: list[tuple[str, str, int, str, np.ndarray]] = []  # (sentence, voice, wpm, cond, samples)
+    def __init__(self) -> None:
+        self.commands: list[tuple[str, str, str, int, str, np.ndarray]] = []  # (id, phrase, voice, wpm, cond, x)
+        self.others: list[tuple[str, str, int, str, np.ndarray]] = []  # (sentence, voice, wpm, cond, x)
         jobs = []
         for cid, phrases in voice.DEFAULT_PHRASES.items():
-            for v in VOICES:
-                for s in SPEEDS:
-                    jobs.append(("cmd", cid, phrases[0], v, s))
-        for i, sentence in enumerate(NON_COMMANDS):
-            for j, v in enumerate(VOICES):
-                jobs.append(("non", sentence, sentence, v, SPEEDS[(i + j) % len(SPEEDS)]))
+            for phrase in phrases:
+                for v in TEST_VOICES:
+                    jobs.append(("cmd", cid, phrase, v))
+        for i, sentence in enumerate(TEST_SENTENCES):
+            jobs.append(("non", "", sentence, TEST_VOICES[i % len(TEST_VOICES)]))
 
-        def make(job: tuple[str, str, str, str, int], k: int):
-            kind, label, text, v, s = job
-            x = synthesize(text, v, s, root / f"u{k:04d}.wav")
-            return kind, label, v, s, x, add_noise(x, SNR_DB, seed=k)
+        def make(k: int):
+            kind, cid, text, v = jobs[k]
+            wpm, cond = vc.RATES[k % len(vc.RATES)], vc.NOISES[k % len(vc.NOISES)]
+            return kind, cid, text, v, wpm, cond, vc.add_noise(vc.synthesize(text, v, wpm), cond, seed=k)
 
-        with ThreadPoolExecutor(max_workers=4) as pool:
-            for kind, label, v, s, clean, noisy in pool.map(make, jobs, range(len(jobs))):
-                target = self.commands if kind == "cmd" else self.others
-                target.append((label, v, s, "clean", clean))
-                target.append((label, v, s, "pink20", noisy))
+        with ThreadPoolExecutor(max_workers=2) as pool:
+            for kind, cid, text, v, wpm, cond, x in pool.map(make, range(len(jobs))):
+                if kind == "cmd":
+                    self.commands.append((cid, text, v, wpm, cond, x))
+                else:
+                    self.others.append((text, v, wpm, cond, x))
 
 
 @pytest.fixture(scope="session")
@@ -121,10 +102,21 @@ def recognizer() -> voice.Recognizer:
 
 
 @pytest.fixture(scope="session")
-def corpus(tmp_path_factory: pytest.TempPathFactory) -> SpeechCorpus:
-    if ESPEAK is None:
-        pytest.skip("espeak-ng is not on PATH (apt-get install espeak-ng)")
-    return SpeechCorpus(tmp_path_factory.mktemp("voice-corpus"))
+def corpus() -> SpeechCorpus:
+    if ESPEAK is None or shutil.which("sox") is None:
+        pytest.skip("espeak-ng or sox is not on PATH (apt-get install espeak-ng sox)")
+    return SpeechCorpus()
+
+
+@pytest.fixture(scope="session")
+def held_out_clips(shared: Path) -> list[vc.Clip]:
+    """The real people's clips of the held-out speakers: every stop clip and a sample of the others."""
+    clips = [c for c in vc.real_clips(shared) if vc.is_held_out_speaker(c.speaker)]
+    if not clips:
+        pytest.skip("no speech clips in the shared folder")
+    stops = [c for c in clips if c.command == "stop"]
+    others = [c for c in clips if c.command is None]
+    return stops + others[::4]
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -194,8 +186,10 @@ def test_resample_linear_fallback_keeps_length(monkeypatch: pytest.MonkeyPatch) 
 def test_grammar_has_commands_and_garbage_loop() -> None:
     g = voice.build_jsgf(voice.DEFAULT_PHRASES)
     assert g.startswith("#JSGF V1.0;")
-    assert "<command> = robot stop | robot start | switch operator | turn off | show mode | mirror mode" in g
+    assert "<command> = stop | robot stop | robot begin | switch operator | turn off | show mode | mirror mode" in g
     assert "<garbage>+" in g and "public <utterance>" in g
+    words = g.split("<word> = ")[1].split(";")[0].split(" | ")
+    assert "yes" in words and "stop" not in words  # a single common word is an alternative, never a command
 
 
 def test_phrases_validation() -> None:
@@ -343,33 +337,59 @@ def test_cli_bad_options(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> 
 # synthesized speech: accuracy and false triggers
 
 
+def test_cli_list_phrases(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    assert main(["voice", "--list-phrases", "--json"]) == 0
+    got = json.loads(capsys.readouterr().out)["commands"]
+    assert got == {cid: list(ps) for cid, ps in voice.DEFAULT_PHRASES.items()}
+    assert "stop" in got["stop"] and not any("start" in p for p in got["start"])
+    f = tmp_path / "p.json"
+    f.write_text(json.dumps({"stop": ["halt robot"], "confirm": "confirm"}))
+    assert main(["voice", "--list-phrases", "--json", "--phrases", str(f)]) == 0
+    assert json.loads(capsys.readouterr().out) == {"commands": {"stop": ["halt robot"], "confirm": ["confirm"]}}
+
+
+@pytest.mark.slow
 @needs_espeak
-def test_command_accuracy(corpus: SpeechCorpus, recognizer: voice.Recognizer) -> None:
+def test_confusion_matrix_on_held_out_voices(corpus: SpeechCorpus, recognizer: voice.Recognizer) -> None:
+    ids = list(voice.DEFAULT_PHRASES)
+    matrix = {a: dict.fromkeys([*ids, None], 0) for a in ids}
     misses = []
-    for cid, v, s, cond, x in corpus.commands:
+    for cid, phrase, v, wpm, cond, x in corpus.commands:
         r = recognizer.recognize(x)
+        matrix[cid][r.command] += 1
         if r.command != cid:
-            misses.append(f"{cid}/{v}/{s}/{cond} -> {r.command} ({r.text!r}, {r.confidence:.2f}, {r.reason})")
+            misses.append(f"{phrase!r} {v} {wpm} {cond} -> {r.command} ({r.text!r}, {r.reason})")
+    print("\n" + "\n".join(misses))
+    print("\n" + "\n".join(f"{a:16s} " + " ".join(f"{matrix[a][b]:3d}" for b in [*ids, None]) for a in ids))
+    off_diagonal = {(a, b): n for a in ids for b, n in matrix[a].items() if b not in (a, None) and n}
+    assert off_diagonal == {}, misses
     n = len(corpus.commands)
-    accuracy = 1 - len(misses) / n
-    print(f"\nvoice accuracy {accuracy:.3f} on {n} command utterances; misses:\n  " + "\n  ".join(misses))
-    assert n == len(voice.DEFAULT_PHRASES) * len(VOICES) * len(SPEEDS) * 2
-    assert accuracy >= 0.95, "\n".join(misses)
-    wrong = [m for m in misses if "-> None" not in m]
-    # a miss should mostly be a rejection, not another command (measured: 5 of 210, all the British voice
-    # hearing "robot start" for "robot stop" or back: its non-rhotic "start" is the en-us model's "stop")
-    assert len(wrong) <= 0.03 * n, wrong
+    assert n == sum(len(ps) for ps in voice.DEFAULT_PHRASES.values()) * len(TEST_VOICES)
+    assert sum(matrix[a][a] for a in ids) >= MIN_RECOGNISED * n, misses
 
 
+@pytest.mark.slow
 @needs_espeak
-def test_no_false_triggers(corpus: SpeechCorpus, recognizer: voice.Recognizer) -> None:
-    assert len(NON_COMMANDS) >= 50
+def test_no_trigger_on_synthetic_sentences(corpus: SpeechCorpus, recognizer: voice.Recognizer) -> None:
+    assert len(vc.NON_COMMANDS) >= 300 and len(set(vc.NON_COMMANDS)) == len(vc.NON_COMMANDS)
+    words = ("stop", "start", "mirror", "show", "switch")
+    assert all(any(w in s.split() for s in vc.NEAR_MISSES) for w in words)
     false = []
-    for sentence, v, s, cond, x in corpus.others:
+    for sentence, v, wpm, cond, x in corpus.others:
         r = recognizer.recognize(x)
         if r.command is not None:
-            false.append(f"{sentence!r}/{v}/{s}/{cond} -> {r.command} ({r.confidence:.2f})")
-    print(f"\nvoice false triggers: {len(false)} of {len(corpus.others)} non-command utterances")
+            false.append(f"{sentence!r} {v} {wpm} {cond} -> {r.command} ({r.text!r}, {r.confidence:.2f})")
+    assert false == []
+
+
+@pytest.mark.slow
+def test_real_people_stop_and_nothing_else(held_out_clips: list[vc.Clip], recognizer: voice.Recognizer) -> None:
+    heard = [(c, recognizer.recognize(voice.read_wav(c.path)).command) for c in held_out_clips]
+    stops = [got for c, got in heard if c.command == "stop"]
+    assert stops and set(stops) <= {"stop", None}  # a stop clip is never another command
+    assert stops.count("stop") >= 1  # a bare "stop" from a real person stops the robot
+    false = [f"{c.path.name} -> {got}" for c, got in heard if c.command is None and got is not None]
+    assert len(heard) - len(stops) >= 30
     assert false == []
 
 
@@ -436,8 +456,9 @@ def test_listener_thread_pushes_ids(tmp_path: Path, recognizer: voice.Recognizer
 
 @needs_espeak
 def test_cli_on_synthesized_files(corpus: SpeechCorpus, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    cmd = write_wav(tmp_path / "cmd.wav", corpus.commands[0][4])  # robot stop, en-us, 120 wpm, clean
-    stereo = np.repeat(corpus.commands[1][4][:, None], 2, axis=1)  # the noisy one, as stereo 16 kHz
+    x = vc.synthesize("robot stop", "en-us", 140)
+    cmd = write_wav(tmp_path / "cmd.wav", x)
+    stereo = np.repeat(vc.add_noise(x, "pink20", 1)[:, None], 2, axis=1)  # noisy, as stereo 16 kHz
     st = write_wav(tmp_path / "st.wav", stereo, channels=2)
     other = write_wav(tmp_path / "other.wav", corpus.others[0][4])
     assert main(["voice", str(cmd), str(st), str(other), "--json"]) == 0

@@ -49,7 +49,7 @@ FRAME_RATE = 100
 #: Command id -> phrases that say it. ``confirm`` is internal: the gate consumes it and never emits it.
 DEFAULT_PHRASES: dict[str, tuple[str, ...]] = {
     "stop": ("stop", "robot stop"),
-    "start": ("begin", "robot begin"),
+    "start": ("robot begin",),
     "switch_operator": ("switch operator",),
     "off": ("turn off",),
     "show_mode": ("show mode",),
@@ -67,6 +67,8 @@ STRICT_CONFIDENCE: dict[str, float] = {"off": 0.12}
 # Prior weight of the command alternative against the garbage loop (written in decimal: the JSGF parser
 # does not read exponents). Tuned on synthetic speech: lower loses commands in noise to the garbage loop.
 _COMMAND_WEIGHT = "100000000000000000000.0"
+# Prior weight of the single-word alternative (the same scale).
+_WORD_WEIGHT = "10000000000000000.0"
 # Loud frames (see _loud_frames) a hypothesis may leave to silence/noise fillers before it is rejected.
 _MAX_UNEXPLAINED_FRAMES = 20
 # Confidence = logistic of the mean acoustic score per word frame (log base 1.0001, relative to the best
@@ -74,12 +76,36 @@ _MAX_UNEXPLAINED_FRAMES = 20
 _SCORE_CENTRE = -35.0
 _SCORE_WIDTH = 5.0
 
-# Words the garbage loop holds besides the command words (none by default: short common words, "a", "oh", "the",
-# chained, out-score espeak-ng's and real people's commands alike; the phone-loop margin does their work).
-FILLER_WORDS: tuple[str, ...] = ()
+# The single-word alternative: frequent English words, any one of which an utterance may be instead of a
+# command (not chained: chains of short words out-score every command). A real person's "yes", "three" or
+# "down" is better explained as that word than as the nearest command.
+COMMON_WORDS: tuple[str, ...] = tuple(
+    """
+    a about above after again against all almost alone along already also always am an and another any anyone
+    anything are around as ask at away back bad be because been before behind being below best better between
+    big bit black blue body book both bottom box boy bring brown but buy by call came can car care carry case
+    change child children city clean close cold come could cut day dead did different do does done door down
+    draw drink drive dry during each early eat eight end enough even evening ever every eye face fall far fast
+    father feel few find fine fire first five floor fly food foot for forget four free friend from front full
+    fun game gave get girl give glad go going gone good got great green ground grow guess had half hand hard has
+    hat have he head hear heard hello help her here hey hi high him his hold home hot how hundred i if in inside
+    into is it its just keep kind kitchen knew know last late later learn leave left less let letter life light
+    like line list little live long look lot love low made make man many may maybe me mean men might mind mine
+    mister money more morning most mother move much must my name near need never new next nice night nine no
+    nope not nothing now number of off often oh okay old on once one only open or other our out outside over own
+    page paper park part pass people pick picture place plan play please point put question quick quiet rain
+    read ready real really red rest right room round run said same sat saw say school sea second see seen send
+    set seven she should show side sing sir sit six sleep slow small so some something sometimes song soon sorry
+    sound start stay still stop store story street sun sure table take talk tell ten than thank that the their
+    them then there these they thing think this those three through time to today together told too took top
+    town true try turn two under until up us use very wait walk wall want warm was watch water way we week well
+    went were what when where which while white who why will window with without word work world would write
+    yeah year yes yet you young your zero
+    """.split()
+)
 # Minimum phone-loop margin (see Recognizer.recognize): the command path's acoustic score per frame minus that
 # of a free phone loop on the same audio, natural log units per 10 ms frame.
-MIN_MARGIN = -1.0
+MIN_MARGIN = -60.0
 
 _ID_RE = re.compile(r"^[a-z][a-z0-9_]*$")
 _WORD_RE = re.compile(r"^[a-z']+$")
@@ -157,13 +183,15 @@ def load_phrases(path: str | Path) -> dict[str, tuple[str, ...]]:
 def build_jsgf(phrases: Mapping[str, Iterable[str]]) -> str:
     """The JSGF grammar: the command phrases, or a loop over every word they use (the garbage model)."""
     texts = [p for ps in phrases.values() for p in ps]
-    vocab = sorted({w for p in texts for w in p.split()} | set(FILLER_WORDS))
+    vocab = sorted({w for p in texts for w in p.split()})
+    single = [w for w in COMMON_WORDS if w not in texts]
     return (
         "#JSGF V1.0;\n"
         "grammar kinemimic;\n"
         f"<command> = {' | '.join(texts)};\n"
         f"<garbage> = {' | '.join(vocab)};\n"
-        f"public <utterance> = /{_COMMAND_WEIGHT}/ <command> | /1.0/ <garbage>+;\n"
+        f"<word> = {' | '.join(single)};\n"
+        f"public <utterance> = /{_COMMAND_WEIGHT}/ <command> | /1.0/ <garbage>+ | /{_WORD_WEIGHT}/ <word>;\n"
     )
 
 
