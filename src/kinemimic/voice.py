@@ -103,6 +103,11 @@ COMMON_WORDS: tuple[str, ...] = tuple(
     yeah year yes yet you young your zero
     """.split()
 )
+# Left out of the alternatives: the words espeak-ng's commands (tuning voices) were most often taken for, each
+# close in sound to a command ("still", "saw", "slow" to "stop"; "below" to "mirror mode").
+NEAR_COMMAND_WORDS: frozenset[str] = frozenset(
+    "below still sleep fall saw full wall little slow tell plan clean blue into where until told".split()
+)
 # Minimum phone-loop margin (see Recognizer.recognize): the command path's acoustic score per frame minus that
 # of a free phone loop on the same audio, natural log units per 10 ms frame.
 MIN_MARGIN = -60.0
@@ -184,7 +189,7 @@ def build_jsgf(phrases: Mapping[str, Iterable[str]]) -> str:
     """The JSGF grammar: the command phrases, or a loop over every word they use (the garbage model)."""
     texts = [p for ps in phrases.values() for p in ps]
     vocab = sorted({w for p in texts for w in p.split()})
-    single = [w for w in COMMON_WORDS if w not in texts]
+    single = [w for w in COMMON_WORDS if w not in texts and w not in NEAR_COMMAND_WORDS]
     return (
         "#JSGF V1.0;\n"
         "grammar kinemimic;\n"
