@@ -359,7 +359,6 @@ def test_confusion_matrix_on_held_out_voices(corpus: SpeechCorpus, recognizer: v
         matrix[cid][r.command] += 1
         if r.command != cid:
             misses.append(f"{phrase!r} {v} {wpm} {cond} -> {r.command} ({r.text!r}, {r.reason})")
-    print("\n" + "\n".join(misses))
     print("\n" + "\n".join(f"{a:16s} " + " ".join(f"{matrix[a][b]:3d}" for b in [*ids, None]) for a in ids))
     off_diagonal = {(a, b): n for a in ids for b, n in matrix[a].items() if b not in (a, None) and n}
     assert off_diagonal == {}, misses

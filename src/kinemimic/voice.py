@@ -60,9 +60,10 @@ DEFAULT_PHRASES: dict[str, tuple[str, ...]] = {
 COMMAND_IDS: tuple[str, ...] = ("stop", "start", "switch_operator", "off", "show_mode", "mirror_mode")
 CONFIRM = "confirm"
 
-#: Default minimum confidence for a command, and the stricter ones for dangerous commands.
+#: Default minimum confidence for a command, and the per-command ones that replace it: stricter for the dangerous
+#: ``off``, looser for ``stop`` (stopping is the safe direction; on the tuning set it triggered on nothing).
 MIN_CONFIDENCE = 0.07
-STRICT_CONFIDENCE: dict[str, float] = {"off": 0.12}
+STRICT_CONFIDENCE: dict[str, float] = {"off": 0.12, "stop": 0.02}
 
 # Prior weight of the command alternative against the garbage loop (written in decimal: the JSGF parser
 # does not read exponents). Tuned on synthetic speech: lower loses commands in noise to the garbage loop.
@@ -235,7 +236,8 @@ class Recognizer:
 
     ``phrases``: command id -> phrase(s) (default :data:`DEFAULT_PHRASES`); every word must be in the
     pronunciation dictionary (ConfigError otherwise). ``min_confidence`` applies to all commands,
-    ``strict`` raises it per command id (default: ``off`` needs :data:`STRICT_CONFIDENCE`).
+    ``strict`` replaces it per command id (default :data:`STRICT_CONFIDENCE`: ``off`` 0.12, ``stop`` 0.02);
+    ``min_margin`` is the least phone-loop margin (:data:`MIN_MARGIN`).
     ``model_dir``/``dictionary`` override the bundled acoustic model folder and dictionary.
     """
 
@@ -293,7 +295,7 @@ class Recognizer:
 
     def threshold(self, command: str) -> float:
         """Minimum confidence for ``command``."""
-        return max(self.min_confidence, self.strict.get(command, 0.0))
+        return self.strict.get(command, self.min_confidence)
 
     def recognize(self, samples: np.ndarray) -> Recognition:
         """Recognise one utterance: ``samples`` int16 (or float in [-1, 1]) mono at 16 kHz."""
