@@ -1,7 +1,9 @@
-"""Voice commands: WAV input, gate, segmenter, CLI, and accuracy / false triggers on synthesized speech.
+"""Voice commands: WAV input, gate, segmenter, CLI, and, on a held-out share of the corpus, the confusion matrix
+and false triggers on synthetic sentences and real people's clips.
 
-The speech tests synthesize their audio with espeak-ng (skipped when it is not on PATH) once per session into a
-session tmp dir, mix in pink noise at 20 dB SNR, and decode everything in this process.
+The speech tests synthesize their audio with espeak-ng in voices held out of tuning, add sox noise
+(``kinemimic.voice_corpus``; skipped when espeak-ng or sox is not on PATH) and decode everything in this
+process; the real clips come from the shared folder (skipped where it is absent).
 """
 
 from __future__ import annotations
