@@ -45,7 +45,7 @@ def main(argv: list[str] | None = None) -> int:
     """Print the figures; 0 when espeak-ng, sox and pocketsphinx are there."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--set", choices=("held-out", "tuning", "all"), default="held-out", help="voices and speakers")
-    ap.add_argument("--rates", default=",".join(map(str, vc.RATES)), help="words per minute")
+    ap.add_argument("--rates", default="110,150,180", help=f"words per minute (default 110,150,180; corpus {vc.RATES})")
     ap.add_argument("--noise", default=",".join(vc.NOISES), help="conditions (clean, pink20, white20, brown10, ...)")
     ap.add_argument("--json", action="store_true", help="print the figures as one JSON object")
     args = ap.parse_args(argv)
