@@ -32,7 +32,7 @@ import tempfile
 import threading
 import time
 from collections.abc import Callable, Iterable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -48,8 +48,8 @@ FRAME_RATE = 100
 
 #: Command id -> phrases that say it. ``confirm`` is internal: the gate consumes it and never emits it.
 DEFAULT_PHRASES: dict[str, tuple[str, ...]] = {
-    "stop": ("robot stop",),
-    "start": ("robot start",),
+    "stop": ("stop", "robot stop"),
+    "start": ("robot begin",),
     "switch_operator": ("switch operator",),
     "off": ("turn off",),
     "show_mode": ("show mode",),
@@ -60,19 +60,58 @@ DEFAULT_PHRASES: dict[str, tuple[str, ...]] = {
 COMMAND_IDS: tuple[str, ...] = ("stop", "start", "switch_operator", "off", "show_mode", "mirror_mode")
 CONFIRM = "confirm"
 
-#: Default minimum confidence for a command, and the stricter ones for dangerous commands.
+#: Default minimum confidence for a command, and the per-command ones that replace it: stricter for the dangerous
+#: ``off``, looser for ``stop`` (stopping is the safe direction; on the tuning set it triggered on nothing).
 MIN_CONFIDENCE = 0.07
-STRICT_CONFIDENCE: dict[str, float] = {"off": 0.12}
+STRICT_CONFIDENCE: dict[str, float] = {"off": 0.12, "stop": 0.02}
 
 # Prior weight of the command alternative against the garbage loop (written in decimal: the JSGF parser
 # does not read exponents). Tuned on synthetic speech: lower loses commands in noise to the garbage loop.
 _COMMAND_WEIGHT = "100000000000000000000.0"
+# Prior weight of the single-word alternative (the same scale).
+_WORD_WEIGHT = "10000000000000000.0"
 # Loud frames (see _loud_frames) a hypothesis may leave to silence/noise fillers before it is rejected.
 _MAX_UNEXPLAINED_FRAMES = 20
 # Confidence = logistic of the mean acoustic score per word frame (log base 1.0001, relative to the best
 # senone of each frame): centre and width of the logistic, from the score spread of synthetic commands.
 _SCORE_CENTRE = -35.0
 _SCORE_WIDTH = 5.0
+
+# The single-word alternative: frequent English words, any one of which an utterance may be instead of a
+# command (not chained: chains of short words out-score every command). A real person's "yes", "three" or
+# "down" is better explained as that word than as the nearest command.
+COMMON_WORDS: tuple[str, ...] = tuple(
+    """
+    a about above after again against all almost alone along already also always am an and another any anyone
+    anything are around as ask at away back bad be because been before behind being below best better between
+    big bit black blue body book both bottom box boy bring brown but buy by call came can car care carry case
+    change child children city clean close cold come could cut day dead did different do does done door down
+    draw drink drive dry during each early eat eight end enough even evening ever every eye face fall far fast
+    father feel few find fine fire first five floor fly food foot for forget four free friend from front full
+    fun game gave get girl give glad go going gone good got great green ground grow guess had half hand hard has
+    hat have he head hear heard hello help her here hey hi high him his hold home hot how hundred i if in inside
+    into is it its just keep kind kitchen knew know last late later learn leave left less let letter life light
+    like line list little live long look lot love low made make man many may maybe me mean men might mind mine
+    mister money more morning most mother move much must my name near need never new next nice night nine no
+    nope not nothing now number of off often oh okay old on once one only open or other our out outside over own
+    page paper park part pass people pick picture place plan play please point put question quick quiet rain
+    read ready real really red rest right room round run said same sat saw say school sea second see seen send
+    set seven she should show side sing sir sit six sleep slow small so some something sometimes song soon sorry
+    sound start stay still stop store story street sun sure table take talk tell ten than thank that the their
+    them then there these they thing think this those three through time to today together told too took top
+    town true try turn two under until up us use very wait walk wall want warm was watch water way we week well
+    went were what when where which while white who why will window with without word work world would write
+    yeah year yes yet you young your zero
+    """.split()
+)
+# Left out of the alternatives: the words espeak-ng's commands (tuning voices) were most often taken for, each
+# close in sound to a command ("still", "saw", "slow" to "stop"; "below" to "mirror mode").
+NEAR_COMMAND_WORDS: frozenset[str] = frozenset(
+    "below still sleep fall saw full wall little slow tell plan clean blue into where until told".split()
+)
+# Minimum phone-loop margin (see Recognizer.recognize): the command path's acoustic score per frame minus that
+# of a free phone loop on the same audio, natural log units per 10 ms frame.
+MIN_MARGIN = -60.0
 
 _ID_RE = re.compile(r"^[a-z][a-z0-9_]*$")
 _WORD_RE = re.compile(r"^[a-z']+$")
@@ -151,12 +190,14 @@ def build_jsgf(phrases: Mapping[str, Iterable[str]]) -> str:
     """The JSGF grammar: the command phrases, or a loop over every word they use (the garbage model)."""
     texts = [p for ps in phrases.values() for p in ps]
     vocab = sorted({w for p in texts for w in p.split()})
+    single = [w for w in COMMON_WORDS if w not in texts and w not in NEAR_COMMAND_WORDS]
     return (
         "#JSGF V1.0;\n"
         "grammar kinemimic;\n"
         f"<command> = {' | '.join(texts)};\n"
         f"<garbage> = {' | '.join(vocab)};\n"
-        f"public <utterance> = /{_COMMAND_WEIGHT}/ <command> | /1.0/ <garbage>+;\n"
+        f"<word> = {' | '.join(single)};\n"
+        f"public <utterance> = /{_COMMAND_WEIGHT}/ <command> | /1.0/ <garbage>+ | /{_WORD_WEIGHT}/ <word>;\n"
     )
 
 
@@ -175,6 +216,7 @@ class Recognition:
     confidence: float
     text: str
     reason: str = ""
+    margin: float = math.nan
 
 
 def _loud_frames(samples: np.ndarray) -> np.ndarray:
@@ -194,7 +236,8 @@ class Recognizer:
 
     ``phrases``: command id -> phrase(s) (default :data:`DEFAULT_PHRASES`); every word must be in the
     pronunciation dictionary (ConfigError otherwise). ``min_confidence`` applies to all commands,
-    ``strict`` raises it per command id (default: ``off`` needs :data:`STRICT_CONFIDENCE`).
+    ``strict`` replaces it per command id (default :data:`STRICT_CONFIDENCE`: ``off`` 0.12, ``stop`` 0.02);
+    ``min_margin`` is the least phone-loop margin (:data:`MIN_MARGIN`).
     ``model_dir``/``dictionary`` override the bundled acoustic model folder and dictionary.
     """
 
@@ -203,6 +246,7 @@ class Recognizer:
         phrases: Mapping[str, str | Iterable[str]] | None = None,
         *,
         min_confidence: float = MIN_CONFIDENCE,
+        min_margin: float = MIN_MARGIN,
         strict: Mapping[str, float] | None = None,
         model_dir: str | Path | None = None,
         dictionary: str | Path | None = None,
@@ -212,6 +256,7 @@ class Recognizer:
         if not 0.0 <= min_confidence <= 1.0:
             raise ConfigError(f"--min-confidence {min_confidence}: must be within [0, 1]")
         self.min_confidence = float(min_confidence)
+        self.min_margin = float(min_margin)
         self.strict = dict(STRICT_CONFIDENCE if strict is None else strict)
         model_root = Path(ps.get_model_path()) / "en-us"
         hmm = Path(model_dir) if model_dir else model_root / "en-us"
@@ -236,6 +281,10 @@ class Recognizer:
             self._decoder.add_jsgf_string("commands", self.jsgf)
         except (RuntimeError, ValueError) as exc:  # pragma: no cover - phrases are validated above
             raise ConfigError(f"voice: grammar rejected by pocketsphinx: {exc}") from exc
+        try:
+            self._decoder.add_allphone_file("phones", str(model_root / "en-us-phone.lm.bin"))
+        except (RuntimeError, ValueError) as exc:
+            raise ConfigError(f"voice: cannot load the phone loop: {exc}") from exc
         self._decoder.activate_search("commands")
         self._by_text = {p: cid for cid, ps_ in self.phrases.items() for p in ps_}
         self._log_base = math.log(float(self._decoder.config["logbase"]))
@@ -246,7 +295,7 @@ class Recognizer:
 
     def threshold(self, command: str) -> float:
         """Minimum confidence for ``command``."""
-        return max(self.min_confidence, self.strict.get(command, 0.0))
+        return self.strict.get(command, self.min_confidence)
 
     def recognize(self, samples: np.ndarray) -> Recognition:
         """Recognise one utterance: ``samples`` int16 (or float in [-1, 1]) mono at 16 kHz."""
@@ -255,12 +304,7 @@ class Recognizer:
             return Recognition(None, 0.0, "", "no speech")
         loud = _loud_frames(x)
         with self._lock:
-            d = self._decoder
-            d.start_utt()
-            d.process_raw(x.tobytes(), full_utt=True)
-            d.end_utt()
-            hyp = d.hyp()
-            segs = list(d.seg()) if hyp is not None else []
+            hyp, segs = self._decode("commands", x)
         if hyp is None:
             return Recognition(None, 0.0, "", "no hypothesis")
         words: list[str] = []
@@ -273,7 +317,7 @@ class Recognizer:
                     unexplained += int(loud[s.start_frame : s.end_frame + 1].sum())
                 continue
             words.append(s.word.split("(")[0])
-            score += math.log(max(s.ascore, 1e-300)) / self._log_base
+            score += self._ascore(s)
             word_frames += s.end_frame - s.start_frame + 1
         text = " ".join(words)
         cid = self._by_text.get(text)
@@ -281,11 +325,34 @@ class Recognizer:
             return Recognition(None, 0.0, text, "not a command")
         per_frame = score / max(word_frames, 1)
         confidence = 1.0 / (1.0 + math.exp(-(per_frame - _SCORE_CENTRE) / _SCORE_WIDTH))
+        # The phone loop: the best any sequence of phones does on the same audio. A command that is really
+        # there scores close to it; other speech forced onto a command scores far below.
+        path = sum(self._ascore(s) for s in segs)
+        with self._lock:
+            _phyp, psegs = self._decode("phones", x)
+        free = sum(self._ascore(s) for s in psegs)
+        margin = (path - free) / max(word_frames, 1)
+        rec = Recognition(cid, confidence, text, "", margin)
         if unexplained > _MAX_UNEXPLAINED_FRAMES:
-            return Recognition(None, confidence, text, f"{unexplained} loud frames outside the command")
+            return replace(rec, command=None, reason=f"{unexplained} loud frames outside the command")
         if confidence < self.threshold(cid):
-            return Recognition(None, confidence, text, f"confidence below {self.threshold(cid):.2f}")
-        return Recognition(cid, confidence, text)
+            return replace(rec, command=None, reason=f"confidence below {self.threshold(cid):.2f}")
+        if margin < self.min_margin:
+            return replace(rec, command=None, reason=f"phone-loop margin {margin:.1f} below {self.min_margin:g}")
+        return rec
+
+    def _decode(self, search: str, x: np.ndarray) -> tuple[object, list]:
+        d = self._decoder
+        d.activate_search(search)
+        d.start_utt()
+        d.process_raw(x.tobytes(), full_utt=True)
+        d.end_utt()
+        hyp = d.hyp()
+        return hyp, (list(d.seg()) if hyp is not None else [])
+
+    def _ascore(self, seg) -> float:
+        """A segment's acoustic log score (log base of the decoder)."""
+        return math.log(max(seg.ascore, 1e-300)) / self._log_base
 
 
 def _as_int16(samples: np.ndarray) -> np.ndarray:
