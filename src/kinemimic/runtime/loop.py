@@ -45,7 +45,7 @@ from kinemimic.runtime.commands import ControlState, apply_command, put_command
 from kinemimic.runtime.latency import camera_latency
 from kinemimic.runtime.stats import LoopStats
 from kinemimic.runtime.watchdog import Blend, Ramp, Watchdog, WatchdogState, limit_step
-from kinemimic.sinks.base import Sink
+from kinemimic.sinks.base import Sink, send_all
 from kinemimic.skeleton import Skeleton
 from kinemimic.sources.operator import OperatorSelector, OperatorSettings, operator_time
 from kinemimic.timing import Clock, MonotonicClock, WriteLog, run_on_deadlines, summary_ms
@@ -505,13 +505,10 @@ class Runtime:
             if not np.array_equal(q_lim, q):
                 self.counters["velocity_clamped"] += 1
                 cmd = dataclasses.replace(cmd, q=q_lim)
-        for sink in self.sinks:
-            try:
-                sink.send(cmd, t_arrival)
-            except KinemimicError as exc:
-                self.counters["sink_errors"] += 1
-                if self.counters["sink_errors"] == 1:
-                    log.warning("sink %r: %s", sink, exc)
+        for sink, exc in send_all(self.sinks, cmd, t_arrival):
+            self.counters["sink_errors"] += 1
+            if self.counters["sink_errors"] == 1:
+                log.warning("sink %r: %s", sink, exc)
         self._q_out = np.array(cmd.q, dtype=np.float64)
         self._t_out = cmd.t
         self.last_command = cmd

@@ -24,6 +24,7 @@ from numpy.typing import NDArray
 from kinemimic.errors import ConfigError, KinemimicError
 from kinemimic.motion import JointCommand, Motion
 from kinemimic.runtime.watchdog import Ramp, limit_step
+from kinemimic.sinks.base import send_all
 from kinemimic.timing import run_on_deadlines
 
 __all__ = ["MotionPlayer", "PlayResult"]
@@ -203,13 +204,10 @@ class MotionPlayer:
         if self._t_out is not None:
             q = limit_step(self._q_out, q, self._v_max, now - self._t_out)
         cmd = JointCommand(t=now, q=q, stability=cmd.stability, com=cmd.com, held=cmd.held)
-        for sink in self.sinks:
-            try:
-                sink.send(cmd, None)
-            except KinemimicError as exc:  # a failing sink must not stop the others (a link may come back)
-                self.sink_errors += 1
-                if self.sink_errors == 1:
-                    log.warning("sink %r failed: %s (counted from now on)", sink, exc)
+        for sink, exc in send_all(self.sinks, cmd, None):  # as the runtime does: counted, the others go on
+            self.sink_errors += 1
+            if self.sink_errors == 1:
+                log.warning("sink %r: %s", sink, exc)
         self._q_out = q
         self._t_out = now
 

@@ -18,7 +18,7 @@ from kinemimic.errors import KinemimicError
 from kinemimic.motion import JointCommand
 from kinemimic.timing import Clock, MonotonicClock, WriteLog
 
-__all__ = ["ListSink", "NullSink", "Sink", "ThreadedSink", "Writer"]
+__all__ = ["ListSink", "NullSink", "Sink", "ThreadedSink", "Writer", "send_all"]
 
 log = logging.getLogger(__name__)
 
@@ -167,3 +167,15 @@ class ThreadedSink:
         if self._thread.is_alive():
             log.warning("sink writer did not finish within %.1f s", timeout_s)
         self.writer.close()
+
+
+def send_all(sinks: Any, cmd: JointCommand, t_arrival: float | None) -> list[tuple[Any, KinemimicError]]:
+    """``cmd`` to every sink; a sink that fails (:class:`KinemimicError`: a link may come back) does not keep
+    it from the others. Returns the failures, (sink, error), for the caller to count and report."""
+    failed: list[tuple[Any, KinemimicError]] = []
+    for sink in sinks:
+        try:
+            sink.send(cmd, t_arrival)
+        except KinemimicError as exc:
+            failed.append((sink, exc))
+    return failed
