@@ -221,7 +221,10 @@ def run_batch(
             client.close()
             if cluster is not None:
                 cluster.close()
-        sweep_temporaries(out)  # what a worker lost mid-job left behind
+        if not interrupted:
+            # what a worker lost mid-job left behind; after an interruption, tasks still running on the
+            # cluster may be writing theirs (the next run sweeps at its start)
+            sweep_temporaries(out)
     ordered = [rows[i] for i in sorted(rows)]
     for r in ordered:
         for c in ROW_COLUMNS:

@@ -114,9 +114,13 @@ def run_one(job: Job, out: Path, options: dict[str, Any], key: str) -> dict[str,
         row["status"] = "error"
         row["error"] = str(e) if isinstance(e, KinemimicError) else f"{type(e).__name__}: {e}"
         motion_path.unlink(missing_ok=True)
+        # not the file's own fault (bad input is a KinemimicError): recorded, but done again on the next run
+        transient = not isinstance(e, KinemimicError)
+    else:
+        transient = False
     row["work_s"] = round(time.perf_counter() - t0, 4)
     row["cpu_s"] = round(time.process_time() - c0, 4)
-    write_json(job.record_path(out), row)
+    write_json(job.record_path(out), {**row, "key": None} if transient else row)
     return row
 
 
