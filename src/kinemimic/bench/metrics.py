@@ -135,3 +135,170 @@ def fidelity(
         c = np.clip(np.sum(v * h[k], axis=1), -1.0, 1.0)
         err[k] = np.rad2deg(np.arccos(c))
     return Fidelity(err)
+
+
+# ------------------------------------------------------------------------------------------------------------
+# What the user gets: smoothness and lag of a motion.
+
+#: joint groups by role: a joint whose role starts with one of these prefixes
+JOINT_GROUPS: dict[str, tuple[str, ...]] = {
+    "arms": ("l_shoulder", "r_shoulder", "l_elbow", "r_elbow", "l_wrist", "r_wrist"),
+    "legs": ("l_hip", "r_hip", "l_knee", "r_knee", "l_ankle", "r_ankle", "l_toe", "r_toe"),
+    "trunk": ("trunk",),
+}
+#: segment groups whose lag is reported
+LAG_SEGMENTS: dict[str, tuple[str, ...]] = {
+    "arms": ("l_upper_arm", "r_upper_arm", "l_forearm", "r_forearm"),
+    "legs": ("l_thigh", "r_thigh", "l_shank", "r_shank"),
+    "trunk": ("trunk",),
+}
+
+
+def joint_groups(robot: RobotModel) -> dict[str, NDArray[np.bool_]]:
+    """Masks (n,) of the robot's arm, leg and trunk joints (by role; a group the robot lacks is all False)."""
+    out = {}
+    for g, prefixes in JOINT_GROUPS.items():
+        m = np.zeros(robot.n, bool)
+        for role, i in robot.roles.items():
+            if role.startswith(prefixes):
+                m[i] = True
+        out[g] = m
+    return out
+
+
+def smoothness(motions: list[tuple[FloatArray, float]], groups: dict[str, NDArray[np.bool_]]) -> dict[str, Any]:
+    """Smoothness of joint trajectories ``motions``: a list of (Q (T, n) rad, dt s) recordings, each sampled
+    evenly. Per group (masks (n,)): the RMS joint acceleration (deg/s², second differences / dt²) and jerk
+    (deg/s³, third differences / dt³) over every joint and frame of the group, pooled over recordings (never
+    differenced across two), and the largest single-frame step (deg); ``max_step_deg`` over all joints."""
+    out: dict[str, Any] = {}
+    top = 0.0
+    for g, m in groups.items():
+        if not m.any():
+            continue
+        acc, jerk, step = [], [], 0.0
+        for Q, dt in motions:
+            q = np.rad2deg(np.asarray(Q, dtype=np.float64)[:, m])
+            if q.shape[0] >= 2:
+                step = max(step, float(np.abs(np.diff(q, axis=0)).max()))
+            if q.shape[0] >= 3:
+                acc.append((np.diff(q, 2, axis=0) / dt**2).ravel())
+            if q.shape[0] >= 4:
+                jerk.append((np.diff(q, 3, axis=0) / dt**3).ravel())
+        top = max(top, step)
+
+        def rms(parts: list[FloatArray]) -> float | None:
+            return round(float(np.sqrt(np.mean(np.concatenate(parts) ** 2))), 1) if parts else None
+
+        out[g] = {"acc_rms_deg_s2": rms(acc), "jerk_rms_deg_s3": rms(jerk), "max_step_deg": round(step, 2)}
+    out["max_step_deg"] = round(top, 2)
+    return out
+
+
+def xcorr_curve(x: FloatArray, y: FloatArray, max_lag: int) -> FloatArray:
+    """Cross-correlation of ``y`` against ``x`` (both (T,) or (T, c), means removed per channel, summed over
+    channels) at lags −max_lag … max_lag samples: entry k + max_lag is Σ x(t)·y(t + k) over the overlap,
+    divided by the overlap's length. A ``y`` that lags ``x`` by d samples peaks at k = d."""
+    x = np.asarray(x, dtype=np.float64).reshape(len(x), -1)
+    y = np.asarray(y, dtype=np.float64).reshape(len(y), -1)
+    x = x - x.mean(axis=0)
+    y = y - y.mean(axis=0)
+    T = x.shape[0]
+    out = np.zeros(2 * max_lag + 1)
+    for k in range(-max_lag, max_lag + 1):
+        if abs(k) >= T:
+            continue
+        a, b = (x[: T - k], y[k:]) if k >= 0 else (x[-k:], y[: T + k])
+        out[k + max_lag] = float(np.sum(a * b)) / a.shape[0]
+    return out
+
+
+def peak_lag(curve: FloatArray, max_lag: int) -> float:
+    """The lag (samples, sub-sample by a parabola through the peak and its neighbours) where ``curve`` (from
+    :func:`xcorr_curve`) peaks."""
+    k = int(np.argmax(curve))
+    frac = 0.0
+    if 0 < k < len(curve) - 1:
+        a, b, c = curve[k - 1], curve[k], curve[k + 1]
+        d = a - 2 * b + c
+        if d < 0:
+            frac = 0.5 * (a - c) / d
+    return k - max_lag + frac
+
+
+def delay_s(x: FloatArray, y: FloatArray, dt: float, max_lag_s: float = 1.0) -> float:
+    """The delay (s) of ``y`` behind ``x`` (sampled every ``dt`` s) that best aligns them by cross-correlation,
+    searched within ±``max_lag_s``; negative when ``y`` leads."""
+    K = max(1, int(round(max_lag_s / dt)))
+    return peak_lag(xcorr_curve(x, y, K), K) * dt
+
+
+def sinusoid_delay_s(filt: Any, rate_hz: float, n: int, freq_hz: float = 1.0, seconds: float = 10.0) -> FloatArray:
+    """The delay (s) per joint of a filter on a ``freq_hz`` sinusoid at ``rate_hz``: ``filt(Q, t)`` maps (T, n)
+    angles at times (T,) to (T, n); the phase of its output against the input, fitted by least squares over the
+    second half (past the start-up), divided by 2π·``freq_hz``. For a linear-phase filter (a moving average) it
+    is the group delay."""
+    t = np.arange(int(seconds * rate_hz)) / rate_hz
+    w = 2 * np.pi * freq_hz
+    amp = np.deg2rad(20.0)
+    Q = np.repeat((amp * np.sin(w * t))[:, None], n, axis=1)
+    Y = np.asarray(filt(Q, t))
+    h = t.shape[0] // 2
+    A = np.stack([np.sin(w * t[h:]), np.cos(w * t[h:])], axis=1)
+    coef, *_ = np.linalg.lstsq(A, Y[h:] - Y[h:].mean(axis=0), rcond=None)
+    phase = np.arctan2(coef[1], coef[0])  # output ≈ sin(w t + phase)
+    return -phase / w
+
+
+def segment_lag_ms(
+    recordings: list[tuple[dict[str, FloatArray], dict[str, FloatArray], float]], max_lag_s: float = 1.0
+) -> dict[str, float | None]:
+    """Per segment group of :data:`LAG_SEGMENTS`, the delay (ms) of the robot's segment directions behind the
+    operator's: ``recordings`` holds (human, robot, dt) with each a dict segment → unit directions (T, 3)
+    (:func:`human_segments`, :func:`robot_segments`); the cross-correlation curves of every segment of the
+    group and every recording (at its own rate, resampled to lags in seconds) are summed and the peak taken."""
+    dts = [dt for *_, dt in recordings]
+    step = min(dts) if dts else 1.0
+    K = max(1, int(round(max_lag_s / step)))
+    lags = np.arange(-K, K + 1) * step
+    out: dict[str, float | None] = {}
+    for g, segs in LAG_SEGMENTS.items():
+        total = np.zeros(2 * K + 1)
+        used = False
+        for h, r, dt in recordings:
+            k = max(1, int(round(max_lag_s / dt)))
+            own = np.arange(-k, k + 1) * dt
+            for s in segs:
+                if s in h and s in r and len(h[s]) > 2:
+                    c = xcorr_curve(h[s], r[s], k) * len(h[s])
+                    total += np.interp(lags, own, c)
+                    used = True
+        out[g] = round(peak_lag(total, K) * step * 1e3, 1) if used else None
+    return out
+
+
+def delivered(
+    robot: RobotModel,
+    recordings: list[tuple[FloatArray, FloatArray, float]],
+    mode: str = "show",
+    sinusoid_ms: dict[str, float | None] | None = None,
+) -> dict[str, Any]:
+    """What a user gets from joint angles on recordings: ``recordings`` holds (p_cam (T, 20, 3) the operator's
+    positions, Q (T, n) rad the motion, dt s), the same frames for every motion compared. ``fidelity_deg``
+    (:meth:`Fidelity.summary` over all frames), ``smoothness`` (:func:`smoothness`, arms, legs, trunk) and
+    ``lag_ms`` per segment group: ``xcorr`` the delay behind the operator (:func:`segment_lag_ms`) and, when
+    given, ``sinusoid_1hz`` the filters' delay on a 1 Hz sinusoid."""
+    pairs, errs = [], []
+    for p, Q, dt in recordings:
+        h = human_segments(p, mode)
+        r = robot_segments(robot, Q)
+        pairs.append((h, r, dt))
+        errs.append({k: np.rad2deg(np.arccos(np.clip(np.sum(v * h[k], axis=1), -1.0, 1.0))) for k, v in r.items()})
+    fid = Fidelity({k: np.concatenate([e[k] for e in errs]) for k in errs[0]})
+    xc = segment_lag_ms(pairs)
+    lag = {g: {"xcorr": xc[g], **({"sinusoid_1hz": sinusoid_ms.get(g)} if sinusoid_ms else {})} for g in xc}
+    return {
+        "fidelity_deg": fid.summary(),
+        "smoothness": smoothness([(Q, dt) for _, Q, dt in recordings], joint_groups(robot)),
+        "lag_ms": lag,
+    }

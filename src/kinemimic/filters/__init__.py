@@ -11,9 +11,16 @@ from kinemimic.filters.correction import (
     velocity_frame,
     window_samples,
 )
+from kinemimic.filters.smoothing import LIVE_PRESETS, PRESETS, OneEuro, euro_frame, smooth, zero_phase
 
 __all__ = [
+    "LIVE_PRESETS",
+    "PRESETS",
     "FilterSettings",
+    "OneEuro",
+    "euro_frame",
+    "smooth",
+    "zero_phase",
     "MovingAverage",
     "OutlierGate",
     "VelocityLimit",

@@ -32,7 +32,10 @@ class FilterSettings:
     and ``trunk_window`` are the same for the legs (0.6 s) and the trunk's joints (1 s), which carry the
     balance (``docs/balance.md``). ``max_joint_speed_m_s``: faster skeleton joint motion is an outlier, up to
     ``outlier_margin_m`` of sensor noise; ``persist`` frames after which a jump is accepted;
-    ``velocity_limit``: apply the profile's joint velocity limits."""
+    ``velocity_limit``: apply the profile's joint velocity limits. ``preset`` the smoother
+    (:mod:`kinemimic.filters.smoothing`): ``"paper"`` the moving average above, ``"one_euro"`` (live, low lag;
+    ``one_euro_min_hz``, ``one_euro_beta`` (Hz per rad/s) per group: arms and the rest, legs, trunk, and
+    ``one_euro_d_hz``) or ``"zero_phase"`` (whole recordings only; ``zero_phase_hz`` per group)."""
 
     window: int = 6
     leg_window: int = 18
@@ -42,6 +45,11 @@ class FilterSettings:
     outlier_margin_m: float = 0.05
     persist: int = 4
     velocity_limit: bool = True
+    preset: str = "paper"
+    one_euro_min_hz: tuple[float, float, float] = (1.0, 0.5, 0.3)
+    one_euro_beta: tuple[float, float, float] = (2.0, 0.5, 0.2)
+    one_euro_d_hz: float = 1.0
+    zero_phase_hz: tuple[float, float, float] = (3.0, 1.0, 0.5)
 
 
 class OutlierGate:

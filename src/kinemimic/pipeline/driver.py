@@ -14,7 +14,17 @@ from numpy.typing import NDArray
 
 from kinemimic.balance import Balancer, BalanceResult, BalanceSettings, BalanceState
 from kinemimic.errors import ConfigError, InputFormatError
-from kinemimic.filters import FilterSettings, MovingAverage, OutlierGate, VelocityLimit, window_samples
+from kinemimic.filters import (
+    PRESETS,
+    FilterSettings,
+    MovingAverage,
+    OneEuro,
+    OutlierGate,
+    VelocityLimit,
+    window_samples,
+    zero_phase,
+)
+from kinemimic.filters.smoothing import per_joint
 from kinemimic.motion import MODES, JointCommand, Motion
 from kinemimic.pipeline import kernel as pipeline_kernel
 from kinemimic.retarget.solver import _T_POSE, Retargeter, RetargetSettings
@@ -69,6 +79,8 @@ class Pipeline:
         self.robot = robot
         self.stream_rate_hz = stream_rate_hz
         self.settings = settings or PipelineSettings()
+        if self.settings.filters.preset not in PRESETS:
+            raise ConfigError(f"filter preset {self.settings.filters.preset!r}: choose one of {', '.join(PRESETS)}")
         self.retargeter = Retargeter(robot, self.settings.retarget)
         self.balancer = Balancer(robot, self.retargeter, self.settings.balance)
         # the model joints whose anchors the balance stage needs (hip and ankle pitch, both sides)
@@ -119,11 +131,12 @@ class Pipeline:
     def _front_cfg(self) -> pipeline_kernel.FrontConfig:
         """The front kernel's settings, made once per reset."""
         if self._cfg is None:
-            f, r, a = self.settings.filters, self.robot, self._avg
+            f, r, a, e = self.settings.filters, self.robot, self._avg, self._euro
             self._cfg = pipeline_kernel.FrontConfig(
                 float(f.max_joint_speed_m_s), float(f.outlier_margin_m), int(f.persist), self.retargeter.params,
-                a.window > 1, a.windows, r.lower_rad, r.upper_rad, bool(f.velocity_limit), self._vel.v_max,
-                float(self.up_tau_s), r.fk_params, self._want,
+                a.window > 1 and f.preset == "paper", a.windows, r.lower_rad, r.upper_rad, bool(f.velocity_limit),
+                self._vel.v_max, float(self.up_tau_s), r.fk_params, self._want, f.preset == "one_euro", e.min_cut,
+                e.beta, e.d_cut,
             )  # fmt: skip
         return self._cfg
 
@@ -135,6 +148,10 @@ class Pipeline:
             window_samples(f, rate_hz or self.stream_rate_hz, self._leg_mask(), self._trunk_mask())
         )
         self._avg.ensure(self.robot.n)
+        legs, trunk = self._leg_mask(), self._trunk_mask()
+        self._euro = OneEuro(per_joint(f.one_euro_min_hz, legs, trunk, self.robot.n),
+                             per_joint(f.one_euro_beta, legs, trunk, self.robot.n), f.one_euro_d_hz)  # fmt: skip
+        self._rate_hz = float(rate_hz or self.stream_rate_hz)
         self._cfg: pipeline_kernel.FrontConfig | None = None
         self._one: tuple[pipeline_kernel.FrontOut, pipeline_kernel.BalanceOut] | None = None
         self._zeros_imu = np.zeros((1, 2))
@@ -180,8 +197,11 @@ class Pipeline:
         front = pipeline_kernel.front_frames_parallel if T >= self.parallel_from else pipeline_kernel.front_frames
         g, a, v = self._gate, self._avg, self._vel
         state = pipeline_kernel.FrontState(g.last_p, g.last_t, g.jumps, self._branch, a.buf, a.pos, v.state_q,
-                                           v.state_t, self._up_state)  # fmt: skip
-        g.rejected += front(P, t, self._mode == "mirror", self._front_cfg(), state, out, bal_t)
+                                           v.state_t, self._up_state, self._euro.state, self._euro.state_t)  # fmt: skip
+        if self.settings.filters.preset == "zero_phase":
+            g.rejected += self._offline(P, t, front, state, out, bal_t)
+        else:
+            g.rejected += front(P, t, self._mode == "mirror", self._front_cfg(), state, out, bal_t)
         if on:
             bq, cmd, stab, sup, vv, margin, short, alpha, beta, gamma = bout
             bal = BalanceResult(bq, stab, com, sup, vv, margin, short, alpha, beta, gamma)
@@ -192,6 +212,20 @@ class Pipeline:
             cmd += self.calibration
         c1 = time.perf_counter()
         return cmd, bal, q, limited, {"pipeline": (c1 - c0) * 1e3}
+
+    def _offline(self, P: FloatArray, t: FloatArray, front: Any, state: Any, out: Any, bal_t: Any) -> int:
+        """The zero-phase path over a whole recording: the stages up to the retargeting (gate, mirror, branch
+        choice, the up estimate) over every frame, then the retargeted angles smoothed forward and backward,
+        then per frame the limits, the velocity limit, the COM and anchors by forward kinematics, and balance.
+        Returns the joints the gate rejected."""
+        cfg = self._front_cfg()
+        first = cfg._replace(avg_on=False, euro_on=False, vel_on=False)
+        rejected = front(P, t, self._mode == "mirror", first, state, out, bal_t._replace(on=False))
+        f = self.settings.filters
+        cut = per_joint(f.zero_phase_hz, self._leg_mask(), self._trunk_mask(), self.robot.n)
+        Qs = np.ascontiguousarray(zero_phase(out.raw, self._rate_hz, cut))
+        pipeline_kernel.back_frames(Qs, t, cfg, state, out, bal_t)
+        return int(rejected)
 
     def _no_imu(self, T: int) -> FloatArray:
         if self._zeros_imu.shape[0] < T:
@@ -243,6 +277,8 @@ class Pipeline:
 
     def step(self, skeleton: Skeleton, imu_rp: tuple[float, float] | None = None) -> JointCommand:
         """One fresh skeleton → one command (state carried to the next call)."""
+        if self.settings.filters.preset == "zero_phase":
+            raise ConfigError("filter preset 'zero_phase' smooths whole recordings: live, use paper or one_euro")
         P = np.array(skeleton.positions, dtype=np.float64).reshape(1, 20, 3)  # writable, as compiled for
         t = np.array([skeleton.t], dtype=np.float64)
         imu = None if imu_rp is None else np.asarray(imu_rp, dtype=np.float64).reshape(1, 2)

@@ -15,7 +15,7 @@ import numpy as np
 from kinemimic._jit import njit, prange
 from kinemimic.balance.kernel import balance_frame, store
 from kinemimic.balance.kernel import scratch as balance_scratch
-from kinemimic.filters import average_frame, gate_frame, velocity_frame
+from kinemimic.filters import average_frame, euro_frame, gate_frame, velocity_frame
 from kinemimic.retarget.kernel import plain_params, retarget_parts, select_branches
 from kinemimic.robot.fk_kernel import fk_pose, fk_scratch
 from kinemimic.skeleton import MIRROR_INDEX, Joint
@@ -57,7 +57,9 @@ class FrontConfig(NamedTuple):
     (frames), the retargeting's :class:`~kinemimic.retarget.kernel.RetargetParams`, whether the moving average
     runs and its window per joint (samples), the joint limits (n,) rad, whether the velocity limit runs and
     its limits (n,) rad/s, the up estimate's time constant (s), the forward kinematics
-    (``RobotModel.fk_params``) and the model joint ids whose anchors the balance stage needs."""
+    (``RobotModel.fk_params``), the model joint ids whose anchors the balance stage needs, and whether the
+    One Euro filter runs instead of the moving average, with its minimum cut-offs and betas (n,) and the speed's
+    cut-off (Hz) (:func:`~kinemimic.filters.euro_frame`)."""
 
     max_speed: float
     margin: float
@@ -72,12 +74,17 @@ class FrontConfig(NamedTuple):
     up_tau: float
     fk: Any
     want: Any
+    euro_on: bool
+    euro_min: Any
+    euro_beta: Any
+    euro_d: float
 
 
 class FrontState(NamedTuple):
     """The state of the stages before balance, carried between calls: the gate's last positions (20, 3), time
     (1,) and jump counts (20,), the arms' branches (2,), the moving average's buffer and position, the velocity
-    limit's last pose and time, the up estimate (:data:`UP_STATE_SIZE`,)."""
+    limit's last pose and time, the up estimate (:data:`UP_STATE_SIZE`,), the One Euro filter's state (n, 2)
+    and time (2,)."""
 
     gate_last: Any
     gate_t: Any
@@ -88,6 +95,8 @@ class FrontState(NamedTuple):
     vel_q: Any
     vel_t: Any
     up: Any
+    euro: Any
+    euro_t: Any
 
 
 class FrontOut(NamedTuple):
@@ -186,10 +195,13 @@ def _mirrored(pg, mirror, pm):
 
 @njit(cache=True)
 def _filter_frame(raw, t, avg_on, avg_buf, avg_pos, windows, lower, upper, vel_on, v_max, vel_q, vel_t, avg,
-                  vel_lim, q, lim):  # fmt: skip
-    """Moving average, joint limits (eq. 1), velocity limit: raw (n,) → q (n,), where a limit bit lim (n,)."""
+                  vel_lim, q, lim, cfg, state):  # fmt: skip
+    """Moving average (or One Euro), joint limits (eq. 1), velocity limit: raw (n,) → q (n,), where a limit bit
+    lim (n,)."""
     if avg_on:
         average_frame(raw, avg_buf, avg_pos, windows, avg)
+    elif cfg.euro_on:
+        euro_frame(raw, t, state.euro, state.euro_t, cfg.euro_min, cfg.euro_beta, cfg.euro_d, avg)
     else:
         avg[:] = raw
     for j in range(q.shape[0]):
@@ -212,8 +224,9 @@ def front_frames(P, t, mirror, cfg, state, out, bal):
     with ``bal`` (:class:`BalanceIO`) on, each frame then goes through the balance stage, the limits and the
     calibration (:func:`_balance_one`).
     """
-    max_speed, margin, persist, rp, avg_on, windows, lower, upper, vel_on, v_max, up_tau, fk, want = cfg
-    gate_last, gate_t, gate_count, branch_state, avg_buf, avg_pos, vel_q, vel_t, up_st = state
+    max_speed, margin, persist, rp, avg_on, windows = cfg[0], cfg[1], cfg[2], cfg[3], cfg[4], cfg[5]
+    lower, upper, vel_on, v_max, up_tau, fk, want = cfg[6], cfg[7], cfg[8], cfg[9], cfg[10], cfg[11], cfg[12]
+    gate_last, gate_t, gate_count, branch_state, avg_buf, avg_pos, vel_q, vel_t, up_st, _s0, _s1 = state
     out_pg, out_mask, out_raw, out_q, out_limited, out_heights, out_com, out_anc = out
     qpos = fk[11].copy()
     xpos, xmat, anchor = fk_scratch(fk[0].shape[0], fk[7].shape[0])
@@ -236,7 +249,7 @@ def front_frames(P, t, mirror, cfg, state, out, bal):
         select_branches(cand, rp, branch_state, raw, branch_row)
         q = out_q[i]
         _filter_frame(raw, t[i], avg_on, avg_buf, avg_pos, windows, lower, upper, vel_on, v_max, vel_q, vel_t, avg,
-                      vel_lim, q, out_limited[i])  # fmt: skip
+                      vel_lim, q, out_limited[i], cfg, state)  # fmt: skip
         fk_pose(q, fk, want, qpos, xpos, xmat, anchor, out_com[i], out_anc[i])
         _heights(pm, t[i], up_tau, up_st, out_heights[i])
         if bal.on:
@@ -249,8 +262,9 @@ def front_frames_parallel(P, t, mirror, cfg, state, out, bal):
     """:func:`front_frames` for a whole recording on every core: the same per-frame functions, the stateless
     ones (mirror, the retargeting but for the arms' branch choice, the forward kinematics) spread over the
     frames, the stateful ones (gate, branch choice, filters, up) in order. Same arguments, same results."""
-    max_speed, margin, persist, rp, avg_on, windows, lower, upper, vel_on, v_max, up_tau, fk, want = cfg
-    gate_last, gate_t, gate_count, branch_state, avg_buf, avg_pos, vel_q, vel_t, up_st = state
+    max_speed, margin, persist, rp, avg_on, windows = cfg[0], cfg[1], cfg[2], cfg[3], cfg[4], cfg[5]
+    lower, upper, vel_on, v_max, up_tau, fk, want = cfg[6], cfg[7], cfg[8], cfg[9], cfg[10], cfg[11], cfg[12]
+    gate_last, gate_t, gate_count, branch_state, avg_buf, avg_pos, vel_q, vel_t, up_st, _s0, _s1 = state
     out_pg, out_mask, out_raw, out_q, out_limited, out_heights, out_com, out_anc = out
     T = P.shape[0]
     n = out_q.shape[1]
@@ -275,7 +289,7 @@ def front_frames_parallel(P, t, mirror, cfg, state, out, bal):
         raw = out_raw[i]
         select_branches(cand[i], rp, branch_state, raw, branch_row)
         _filter_frame(raw, t[i], avg_on, avg_buf, avg_pos, windows, lower, upper, vel_on, v_max, vel_q, vel_t, avg,
-                      vel_lim, out_q[i], out_limited[i])  # fmt: skip
+                      vel_lim, out_q[i], out_limited[i], cfg, state)  # fmt: skip
         _heights(pm_all[i], t[i], up_tau, up_st, out_heights[i])
     for c in prange(n_chunks):
         qpos = fk[11].copy()
@@ -287,3 +301,24 @@ def front_frames_parallel(P, t, mirror, cfg, state, out, bal):
         for i in range(T):
             _balance_one(i, out_q, t, out_heights, out_com, out_anc, out_limited, lower, upper, bal, bscr)
     return rejected
+
+
+@njit(cache=True)
+def back_frames(Q, t, cfg, state, out, bal):
+    """For angles Q (T, n) already retargeted and smoothed over the whole recording (the offline zero-phase
+    path): the joint limits, the velocity limit, the COM and the anchors by forward kinematics, and with ``bal``
+    on the balance stage, into ``out`` (whose gated positions and ``heights`` a :func:`front_frames` pass
+    with its smoother and velocity limit off has filled). Same arguments as :func:`front_frames`."""
+    lower, upper, vel_on, v_max, fk, want = cfg.lower, cfg.upper, cfg.vel_on, cfg.v_max, cfg.fk, cfg.want
+    qpos = fk[11].copy()
+    xpos, xmat, anchor = fk_scratch(fk[0].shape[0], fk[7].shape[0])
+    bscr = balance_scratch(bal.params)
+    n = out.q.shape[1]
+    avg = np.empty(n)
+    vel_lim = np.empty(n, np.bool_)
+    for i in range(Q.shape[0]):
+        _filter_frame(Q[i], t[i], False, state.avg_buf, state.avg_pos, cfg.windows, lower, upper, vel_on, v_max,
+                      state.vel_q, state.vel_t, avg, vel_lim, out.q[i], out.limited[i], cfg, state)  # fmt: skip
+        fk_pose(out.q[i], fk, want, qpos, xpos, xmat, anchor, out.com[i], out.anc[i])
+        if bal.on:
+            _balance_one(i, out.q, t, out.heights, out.com, out.anc, out.limited, lower, upper, bal, bscr)
