@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from kinemimic.bench.metrics import fidelity
+from kinemimic.bench.metrics import delivered, fidelity
 from kinemimic.errors import ConfigError
 from kinemimic.motion import Motion
 from kinemimic.pipeline import Pipeline, PipelineResult, PipelineSettings
@@ -96,6 +96,8 @@ def retarget_file(
         motion.save(out)
     if csv:
         res.motion.to_csv(csv)
+    # what the robot receives: smoothness and lag behind the operator (kinemimic.bench.metrics.delivered)
+    got = delivered(robot, [(res.positions_used, res.motion.q, 1.0 / res.motion.fps)], settings.mode)
     summary = {
         "output": str(out),
         "frames": len(res.motion),
@@ -105,6 +107,9 @@ def retarget_file(
         "balance": settings.balance.enabled,
         "joint_names": list(robot.joint_names),
         "fidelity_deg": fid.summary(),
+        "filter": settings.filters.preset,
+        "smoothness": got["smoothness"],
+        "lag_ms": got["lag_ms"],
         "limit_hits": res.limit_hits,
         "outliers_rejected": res.outliers_rejected,
         "ms_per_frame": round(res.ms_per_frame, 4),

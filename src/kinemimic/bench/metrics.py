@@ -273,7 +273,9 @@ def segment_lag_ms(
                     c = xcorr_curve(h[s], r[s], k) * len(h[s])
                     total += np.interp(lags, own, c)
                     used = True
-        out[g] = round(peak_lag(total, K) * step * 1e3, 1) if used else None
+        lag = peak_lag(total, K) if used else None
+        # a peak at the window's edge means no alignment within it (a segment the robot does not move)
+        out[g] = round(lag * step * 1e3, 1) if lag is not None and abs(lag) < K - 0.5 else None
     return out
 
 
@@ -285,7 +287,8 @@ def delivered(
 ) -> dict[str, Any]:
     """What a user gets from joint angles on recordings: ``recordings`` holds (p_cam (T, 20, 3) the operator's
     positions, Q (T, n) rad the motion, dt s), the same frames for every motion compared. ``fidelity_deg``
-    (:meth:`Fidelity.summary` over all frames), ``smoothness`` (:func:`smoothness`, arms, legs, trunk) and
+    (:meth:`Fidelity.summary` over all frames and segments, ``limb_mean`` over the eight limb segments),
+    ``smoothness`` (:func:`smoothness`, arms, legs, trunk) and
     ``lag_ms`` per segment group: ``xcorr`` the delay behind the operator (:func:`segment_lag_ms`) and, when
     given, ``sinusoid_1hz`` the filters' delay on a 1 Hz sinusoid."""
     pairs, errs = [], []
@@ -295,10 +298,25 @@ def delivered(
         pairs.append((h, r, dt))
         errs.append({k: np.rad2deg(np.arccos(np.clip(np.sum(v * h[k], axis=1), -1.0, 1.0))) for k, v in r.items()})
     fid = Fidelity({k: np.concatenate([e[k] for e in errs]) for k in errs[0]})
+    limbs = [fid.errors_deg[k] for k in (*LAG_SEGMENTS["arms"], *LAG_SEGMENTS["legs"]) if k in fid.errors_deg]
     xc = segment_lag_ms(pairs)
     lag = {g: {"xcorr": xc[g], **({"sinusoid_1hz": sinusoid_ms.get(g)} if sinusoid_ms else {})} for g in xc}
     return {
-        "fidelity_deg": fid.summary(),
+        "fidelity_deg": {**fid.summary(), "limb_mean": round(float(np.concatenate(limbs).mean()), 2)},
         "smoothness": smoothness([(Q, dt) for _, Q, dt in recordings], joint_groups(robot)),
         "lag_ms": lag,
     }
+
+
+def filter_delay_ms(robot: RobotModel, filters: Any, rate_hz: float, freq_hz: float = 1.0) -> dict[str, float | None]:
+    """The delay (ms) of the smoother of ``filters`` (a :class:`~kinemimic.filters.FilterSettings`) alone on a
+    ``freq_hz`` sinusoid at ``rate_hz``, averaged over each joint group's joints (:func:`sinusoid_delay_s`)."""
+    from kinemimic.filters import smooth
+
+    g = joint_groups(robot)
+
+    def filt(Q: FloatArray, t: FloatArray) -> FloatArray:
+        return smooth(filters, Q, t, rate_hz, g["legs"], g["trunk"])
+
+    d = sinusoid_delay_s(filt, rate_hz, robot.n, freq_hz)
+    return {k: (round(float(d[m].mean()) * 1e3, 1) if m.any() else None) for k, m in g.items()}

@@ -362,7 +362,8 @@ class BenchSettings:
     rather than failing when their MJCF is not found; ``files``: how many recordings (sorted by name; None:
     all); ``max_frames``: tracked frames kept per recording (None: all); ``floor_frames``: frames of the
     structural floor's subsample, evenly spaced over all frames; ``data_dir``: the MSRC-12 folder (default the
-    shared data's); ``loop_seconds``: how long the live loop runs for its jitter (0: not measured).
+    shared data's); ``loop_seconds``: how long the live loop runs for its jitter (0: not measured); ``filter``:
+    the smoother preset of the delivered motion measured (``FilterSettings.preset``).
     """
 
     robots: tuple[str, ...] = ("mbot", "op3")
@@ -372,6 +373,7 @@ class BenchSettings:
     floor_frames: int = 400
     data_dir: Path | None = None
     loop_seconds: float = 10.0
+    filter: str = "paper"
 
     @classmethod
     def quick(cls, **kw: Any) -> BenchSettings:
@@ -427,6 +429,7 @@ def bench_robot(
     seqs: Sequence[tuple[str, SkeletonSequence]],
     floor_frames: int = 400,
     log: Callable[[str], None] | None = None,
+    filter: str = "paper",
 ) -> dict[str, Any]:
     """Every measurement of one robot on ``seqs`` (see the module docstring)."""
     from kinemimic.bench.baseline import BaselineSettings, MinkBaseline
@@ -505,6 +508,9 @@ def bench_robot(
     batch_fps = n_frames / batch_s
     baseline_fps = n_frames / float(bl_dt.sum())
     sub_of = {k_: {s: v[sub] for s, v in e.items()} for k_, e in (("kinemimic", kin_err), ("baseline", bl_err))}
+    deliv = delivered_motion(robot, seqs, bl_q, filter)
+    say(f"{robot.name}: delivered fidelity {deliv['kinemimic']['fidelity_deg']['mean']} deg, baseline "
+        f"{deliv['baseline']['fidelity_deg']['mean']} deg")  # fmt: skip
     return {
         "robot": robot.name,
         "frames": n_frames,
@@ -535,7 +541,37 @@ def bench_robot(
             "on_floor_frames": {k_: _fidelity_summary(v) for k_, v in sub_of.items()},
         },
         "baseline_settings": {k_: getattr(bl_settings, k_) for k_ in bl_settings.__dataclass_fields__},
+        "delivered": deliv,
     }
+
+
+def delivered_motion(
+    robot: RobotModel,
+    seqs: Sequence[tuple[str, SkeletonSequence]],
+    baseline_q: Sequence[FloatArray],
+    filter: str = "paper",
+    stream_rate_hz: float = 50.0,
+) -> dict[str, Any]:
+    """What reaches the robot, on the same frames: kinemimic's every stage with balance on
+    (``Pipeline(robot).run(seq).motion.q``, the smoother ``filter``) and the baseline's angles ``baseline_q``
+    per recording, each measured by :func:`kinemimic.bench.metrics.delivered` (fidelity, smoothness, lag; the
+    live filters' delay on a 1 Hz sinusoid at ``stream_rate_hz``, offline ones at the recordings' rate)."""
+    from kinemimic.bench.metrics import delivered, filter_delay_ms
+    from kinemimic.pipeline import Pipeline, PipelineSettings
+
+    s = PipelineSettings()
+    s = replace(s, filters=replace(s.filters, preset=filter))
+    pipe = Pipeline(robot, s)
+    rate = stream_rate_hz if filter != "zero_phase" else float(np.median([seq.fps for _, seq in seqs]))
+    kin = [(np.asarray(seq.positions), pipe.run(seq).motion.q, 1.0 / seq.fps) for _, seq in seqs]
+    base = [(np.asarray(seq.positions), q, 1.0 / seq.fps) for (_, seq), q in zip(seqs, baseline_q, strict=True)]
+    out = {
+        "filter": filter,
+        "kinemimic": delivered(robot, kin, sinusoid_ms=filter_delay_ms(robot, s.filters, rate)),
+        "baseline": delivered(robot, base),
+    }
+    out["kinemimic"]["sinusoid_rate_hz"] = rate
+    return out
 
 
 def goals(r: dict[str, Any]) -> dict[str, dict[str, Any]]:
@@ -628,7 +664,7 @@ def run(settings: BenchSettings | None = None, log: Callable[[str], None] | None
                     log(f"{name}: skipped ({exc})")
                 continue
             raise
-        r = bench_robot(robot, seqs, s.floor_frames, log)
+        r = bench_robot(robot, seqs, s.floor_frames, log, s.filter)
         r["goals"] = goals(r)
         result["robots"][robot.name] = r
         if s.loop_seconds > 0 and "loop" not in result:
@@ -675,6 +711,20 @@ def format_table(result: dict[str, Any]) -> str:
             cells.append(" / ".join(f"{v:.1f}" for v in vals))
         lines.append(f"  {g:{w - 2}}" + "".join(f"{c:>22}" for c in cells))
     lines.append(f"  * floor on {robots[0]['fidelity_deg']['floor_frames']} evenly spaced frames")
+    lines.append("delivered motion (every stage, balance on; kinemimic / baseline)")
+    for name, r in result["robots"].items():
+        d = r.get("delivered")
+        if not d:
+            continue
+        k, b = d["kinemimic"], d["baseline"]
+        lines.append(
+            f"  {name} ({d['filter']}): fidelity {k['fidelity_deg']['mean']} / {b['fidelity_deg']['mean']} deg"
+        )
+        for g in ("arms", "legs"):
+            ks, bs = k["smoothness"].get(g), b["smoothness"].get(g)
+            if ks and bs:
+                lines.append(f"    {g}: acc RMS {ks['acc_rms_deg_s2']} / {bs['acc_rms_deg_s2']} deg/s^2, "
+                             f"lag {k['lag_ms'][g]['xcorr']} / {b['lag_ms'][g]['xcorr']} ms")  # fmt: skip
     lines.append("goals")
     for key in robots[0]["goals"]:
         cells = []

@@ -39,6 +39,12 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         metavar="S",
         help="how long the live 50 Hz loop runs for its jitter (default 10; 2 with --quick; 0 skips it)",
     )
+    p.add_argument(
+        "--filter",
+        default="paper",
+        choices=("paper", "one_euro", "zero_phase"),
+        help="smoother of the delivered motion measured (default paper: the 6-sample moving average)",
+    )
     p.add_argument("--quick", action="store_true", help="2 recordings, 150 frames each: well under a minute")
     p.add_argument("--json", action="store_true", help="print the result as one JSON object on stdout")
     p.set_defaults(func=run)
@@ -55,6 +61,7 @@ def run(args: argparse.Namespace) -> int:
     changes: dict[str, object] = {}
     if args.robot:
         changes.update(robots=tuple(args.robot), optional=())
+    changes["filter"] = args.filter
     if args.files is not None:
         changes["files"] = args.files
     if args.frames is not None:

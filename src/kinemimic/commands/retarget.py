@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+from dataclasses import replace
 from pathlib import Path
 
 from kinemimic.commands._common import add_pipeline, add_robot, emit_json, load_robot, pipeline_settings
@@ -34,6 +35,13 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument(
         "--body", metavar="ID|INDEX", help="which body of a multi-body recording (NTU RGB+D; default: operator rule)"
     )
+    p.add_argument(
+        "--filter",
+        default="paper",
+        choices=("paper", "one_euro", "zero_phase"),
+        help="smoother: paper (6-sample moving average, the default), one_euro (live, low lag) or zero_phase "
+        "(forward-backward, no lag; whole recordings)",
+    )
     add_robot(p)
     add_pipeline(p)
     p.set_defaults(func=run)
@@ -43,6 +51,7 @@ def run(args: argparse.Namespace) -> int:
     from kinemimic.batch.work import retarget_file
 
     settings = pipeline_settings(args)
+    settings = replace(settings, filters=replace(settings.filters, preset=args.filter))
     robot = load_robot(args)
     out = Path(args.output) if args.output else Path(args.input).with_suffix(".npz")
     outcome = retarget_file(args.input, out, robot, settings, args.format, args.body, args.csv, args.keep_skeleton)

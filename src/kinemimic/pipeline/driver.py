@@ -332,17 +332,20 @@ def settings_from_options(
     leg_window: int = 18,
     trunk_window: int = 30,
     calibration: str | None = None,
+    filter: str = "paper",
 ) -> PipelineSettings:
     """The pipeline's settings from the command line's options: the mode, the balance stage off, the moving
-    averages' windows (samples of a 30 Hz sensor) and a calibration file (TOML); a bad value is a one-line
-    ConfigError naming the option."""
+    averages' windows (samples of a 30 Hz sensor), a calibration file (TOML) and the smoother preset
+    (``FilterSettings.preset``); a bad value is a one-line ConfigError naming the option."""
+    if filter not in PRESETS:
+        raise ConfigError(f"--filter {filter!r}: choose one of {', '.join(PRESETS)}")
     for opt, val in (("--window", window), ("--leg-window", leg_window), ("--trunk-window", trunk_window)):
         if val < 1:
             raise ConfigError(f"{opt} {val}: must be at least 1")
     s = PipelineSettings()
     s = replace(
         s,
-        filters=replace(s.filters, window=window, leg_window=leg_window, trunk_window=trunk_window),
+        filters=replace(s.filters, window=window, leg_window=leg_window, trunk_window=trunk_window, preset=filter),
         balance=BalanceSettings(enabled=not no_balance),
     )
     if calibration:
