@@ -233,11 +233,14 @@ def delay_s(x: FloatArray, y: FloatArray, dt: float, max_lag_s: float = 1.0) -> 
     return peak_lag(xcorr_curve(x, y, K), K) * dt
 
 
-def sinusoid_delay_s(filt: Any, rate_hz: float, n: int, freq_hz: float = 1.0, seconds: float = 10.0) -> FloatArray:
+def sinusoid_delay_s(
+    filt: Any, rate_hz: float, n: int, freq_hz: float = 1.0, seconds: float = 10.0
+) -> tuple[FloatArray, FloatArray]:
     """The delay (s) per joint of a filter on a ``freq_hz`` sinusoid at ``rate_hz``: ``filt(Q, t)`` maps (T, n)
     angles at times (T,) to (T, n); the phase of its output against the input, fitted by least squares over the
-    second half (past the start-up), divided by 2π·``freq_hz``. For a linear-phase filter (a moving average) it
-    is the group delay."""
+    second half (past the start-up), divided by 2π·``freq_hz``, and the gain (output amplitude over input). For a
+    linear-phase filter (a moving average) the delay is the group delay; where the gain is near 0 it means
+    nothing."""
     t = np.arange(int(seconds * rate_hz)) / rate_hz
     w = 2 * np.pi * freq_hz
     amp = np.deg2rad(20.0)
@@ -247,7 +250,7 @@ def sinusoid_delay_s(filt: Any, rate_hz: float, n: int, freq_hz: float = 1.0, se
     A = np.stack([np.sin(w * t[h:]), np.cos(w * t[h:])], axis=1)
     coef, *_ = np.linalg.lstsq(A, Y[h:] - Y[h:].mean(axis=0), rcond=None)
     phase = np.arctan2(coef[1], coef[0])  # output ≈ sin(w t + phase)
-    return -phase / w
+    return -phase / w, np.hypot(coef[0], coef[1]) / amp
 
 
 def segment_lag_ms(
@@ -300,7 +303,11 @@ def delivered(
     fid = Fidelity({k: np.concatenate([e[k] for e in errs]) for k in errs[0]})
     limbs = [fid.errors_deg[k] for k in (*LAG_SEGMENTS["arms"], *LAG_SEGMENTS["legs"]) if k in fid.errors_deg]
     xc = segment_lag_ms(pairs)
-    lag = {g: {"xcorr": xc[g], **({"sinusoid_1hz": sinusoid_ms.get(g)} if sinusoid_ms else {})} for g in xc}
+    lag: dict[str, Any] = {
+        g: {"xcorr": xc[g], **({"sinusoid_1hz": sinusoid_ms.get(g)} if sinusoid_ms else {})} for g in xc
+    }
+    if sinusoid_ms and "gain" in sinusoid_ms:
+        lag["sinusoid_1hz_gain"] = sinusoid_ms["gain"]
     return {
         "fidelity_deg": {**fid.summary(), "limb_mean": round(float(np.concatenate(limbs).mean()), 2)},
         "smoothness": smoothness([(Q, dt) for _, Q, dt in recordings], joint_groups(robot)),
@@ -310,7 +317,8 @@ def delivered(
 
 def filter_delay_ms(robot: RobotModel, filters: Any, rate_hz: float, freq_hz: float = 1.0) -> dict[str, float | None]:
     """The delay (ms) of the smoother of ``filters`` (a :class:`~kinemimic.filters.FilterSettings`) alone on a
-    ``freq_hz`` sinusoid at ``rate_hz``, averaged over each joint group's joints (:func:`sinusoid_delay_s`)."""
+    ``freq_hz`` sinusoid at ``rate_hz``, averaged over each joint group's joints (:func:`sinusoid_delay_s`;
+    None where the filter passes less than 5% of it), and ``gain`` per group."""
     from kinemimic.filters import smooth
 
     g = joint_groups(robot)
@@ -318,5 +326,10 @@ def filter_delay_ms(robot: RobotModel, filters: Any, rate_hz: float, freq_hz: fl
     def filt(Q: FloatArray, t: FloatArray) -> FloatArray:
         return smooth(filters, Q, t, rate_hz, g["legs"], g["trunk"])
 
-    d = sinusoid_delay_s(filt, rate_hz, robot.n, freq_hz)
-    return {k: (round(float(d[m].mean()) * 1e3, 1) if m.any() else None) for k, m in g.items()}
+    d, gain = sinusoid_delay_s(filt, rate_hz, robot.n, freq_hz)
+    ok = gain >= 0.05
+    out: dict[str, Any] = {
+        k: (round(float(d[m & ok].mean()) * 1e3, 1) if (m & ok).any() else None) for k, m in g.items()
+    }
+    out["gain"] = {k: round(float(gain[m].mean()), 3) for k, m in g.items() if m.any()}
+    return out
