@@ -215,16 +215,24 @@ class Pipeline:
 
     def _offline(self, P: FloatArray, t: FloatArray, front: Any, state: Any, out: Any, bal_t: Any) -> int:
         """The zero-phase path over a whole recording: the stages up to the retargeting (gate, mirror, branch
-        choice, the up estimate) over every frame, then the retargeted angles smoothed forward and backward,
-        then per frame the limits, the velocity limit, the COM and anchors by forward kinematics, and balance.
+        choice, the up estimate) over every frame, then the retargeted angles smoothed forward and backward and
+        held within the limits, the velocity limit run forward and backward and the two averaged (the same
+        bound, no lag), then per frame the limits, the velocity limit again (nothing left to do but at the
+        start), the COM and anchors by forward kinematics, and balance.
         Returns the joints the gate rejected."""
         cfg = self._front_cfg()
         first = cfg._replace(avg_on=False, euro_on=False, vel_on=False)
         rejected = front(P, t, self._mode == "mirror", first, state, out, bal_t._replace(on=False))
         f = self.settings.filters
         cut = per_joint(f.zero_phase_hz, self._leg_mask(), self._trunk_mask(), self.robot.n)
-        Qs = np.ascontiguousarray(zero_phase(out.raw, self._rate_hz, cut))
-        pipeline_kernel.back_frames(Qs, t, cfg, state, out, bal_t)
+        Qs = np.clip(zero_phase(out.raw, self._rate_hz, cut), self.robot.lower_rad, self.robot.upper_rad)
+        if f.velocity_limit:
+            # forward the limit lags a fast move, backward it leads by as much; their mean keeps the bound
+            v = self.robot.max_velocity_rad_s
+            fwd = VelocityLimit(v).run(Qs, t)[0]
+            bwd = VelocityLimit(v).run(Qs[::-1], t[-1] - t[::-1])[0][::-1]
+            Qs = 0.5 * (fwd + bwd)
+        pipeline_kernel.back_frames(np.ascontiguousarray(Qs), t, cfg, state, out, bal_t)
         return int(rejected)
 
     def _no_imu(self, T: int) -> FloatArray:
