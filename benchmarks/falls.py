@@ -1,7 +1,7 @@
 """Falls table: every shared recording retargeted with balance on and off and replayed in MuJoCo physics.
 
 Run: ``python benchmarks/falls.py [--datasets msrc12,utkinect,msr-action3d] [--robot mbot] [--seeds 0,1,2]
-[--json OUT] [--rate HZ]``; ``--balance '{"single": {"handover_s": 0.8}}'`` overrides BalanceSettings fields
+[--json OUT] [--rate HZ] [--filter paper|one_euro|zero_phase]``; ``--balance '{"single": {"handover_s": 0.8}}'`` overrides BalanceSettings fields
 (JSON, nested by group) for the balance-on run; ``--rate 50`` resamples each recording to the live loop's rate
 first (positions interpolated between frames, as the loop does; UTKinect's whole sequences keep only 5-8 frames
 a second). Each seed is one draw of the servos' backlash; with several, the falls columns give the falls per
@@ -26,9 +26,9 @@ def _med(rows: list[dict], key: str, field: str) -> float:
     return float(np.median(v)) if v else float("nan")
 
 
-def one(job: tuple[str, str, str, str, str, list[int], float]) -> dict:
-    """One recording ``(dataset, path, robot, mode, balance JSON, seeds, rate)`` with balance on and off (rate
-    0: as recorded)."""
+def one(job: tuple[str, str, str, str, str, list[int], float, str]) -> dict:
+    """One recording ``(dataset, path, robot, mode, balance JSON, seeds, rate, filter preset)`` with balance on
+    and off (rate 0: as recorded)."""
     from kinemimic.balance import BalanceSettings, settings_from_dict
     from kinemimic.bench.metrics import fidelity
     from kinemimic.pipeline import Pipeline, PipelineSettings
@@ -36,7 +36,7 @@ def one(job: tuple[str, str, str, str, str, list[int], float]) -> dict:
     from kinemimic.sim import simulate_motion
     from kinemimic.sources import load
 
-    ds, path, robot_name, mode, balance, seeds, rate = job
+    ds, path, robot_name, mode, balance, seeds, rate, preset = job
     robot = RobotModel.load(robot_name)
     seq = load(path)
     if rate > 0:
@@ -45,6 +45,7 @@ def one(job: tuple[str, str, str, str, str, list[int], float]) -> dict:
     for bal in (True, False):
         kw = json.loads(balance) if bal else {}
         s = replace(PipelineSettings().with_mode(mode), balance=settings_from_dict(BalanceSettings(enabled=bal), kw))
+        s = replace(s, filters=replace(s.filters, preset=preset))
         res = Pipeline(robot, s).run(seq)
         rep = simulate_motion(res.motion, robot, seed=seeds[0])
         more = [simulate_motion(res.motion, robot, seed=sd).fell for sd in seeds[1:]]
@@ -75,6 +76,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--balance", default="{}", help="BalanceSettings fields (JSON) for the balance-on run")
     ap.add_argument("--seeds", default="0", help="backlash draws, comma-separated")
     ap.add_argument("--jobs", type=int, default=2, help="recordings processed at once")
+    ap.add_argument("--filter", default="paper", choices=("paper", "one_euro", "zero_phase"), help="smoother")
     ap.add_argument("--rate", type=float, default=0.0, help="resample every recording to this rate, Hz (0: as is)")
     args = ap.parse_args(argv)
     if args.rate < 0:
@@ -90,7 +92,7 @@ def main(argv: list[str] | None = None) -> int:
     for ds, files in found.items():
         if args.limit:
             files = files[: args.limit]
-        jobs += [(ds, str(f), args.robot, args.mode, args.balance, seeds, args.rate) for f in files]
+        jobs += [(ds, str(f), args.robot, args.mode, args.balance, seeds, args.rate, args.filter) for f in files]
     rows = []
     t0 = time.perf_counter()
     with Pool(args.jobs) as pool:
