@@ -1,7 +1,8 @@
 """Falls table: every shared recording retargeted with balance on and off and replayed in MuJoCo physics.
 
 Run: ``python benchmarks/falls.py [--datasets msrc12,utkinect,msr-action3d] [--robot mbot] [--seeds 0,1,2]
-[--json OUT] [--rate HZ] [--filter paper|one_euro|zero_phase]``; ``--balance '{"single": {"handover_s": 0.8}}'`` overrides BalanceSettings fields
+[--json OUT] [--rate HZ] [--filter paper|one_euro|zero_phase]``;
+``--balance '{"single": {"handover_s": 0.8}}'`` overrides BalanceSettings fields
 (JSON, nested by group) for the balance-on run; ``--rate 50`` resamples each recording to the live loop's rate
 first (positions interpolated between frames, as the loop does; UTKinect's whole sequences keep only 5-8 frames
 a second). Each seed is one draw of the servos' backlash; with several, the falls columns give the falls per
