@@ -26,16 +26,22 @@ def test_smoothness_recovers_known_acceleration_jerk_and_step() -> None:
     Q[40:, 2] = np.deg2rad(7.0)  # one step of 7 degrees
     groups = {"arms": np.array([True, False, False]), "legs": np.array([False, True, False]),
               "trunk": np.array([False, False, True])}  # fmt: skip
-    s = smoothness([(Q, dt)], groups)
+    s = smoothness([(Q, t)], groups)
     assert s["arms"]["acc_rms_deg_s2"] == pytest.approx(a_deg, rel=1e-3)
     assert s["arms"]["jerk_rms_deg_s3"] == pytest.approx(0.0, abs=1e-3)
     assert s["legs"]["jerk_rms_deg_s3"] == pytest.approx(j_deg, rel=1e-3)
     assert s["trunk"]["max_step_deg"] == pytest.approx(7.0)
     assert s["max_step_deg"] == max(s[g]["max_step_deg"] for g in groups)
     # two recordings are never differenced across: a jump between them is no step
-    s2 = smoothness([(Q[:, :1], dt), (Q[:, :1] + 1.0, dt)], {"arms": np.array([True])})
+    s2 = smoothness([(Q[:, :1], t), (Q[:, :1] + 1.0, t)], {"arms": np.array([True])})
     assert s2["arms"]["acc_rms_deg_s2"] == pytest.approx(a_deg, rel=1e-3)
     assert s2["max_step_deg"] == s["arms"]["max_step_deg"]
+    # frames dropped (uneven spacing) are no spike: the same acceleration and jerk
+    keep = np.ones(90, bool)
+    keep[[10, 11, 40, 63]] = False
+    s3 = smoothness([(Q[keep], t[keep])], groups)
+    assert s3["arms"]["acc_rms_deg_s2"] == pytest.approx(a_deg, rel=1e-6)
+    assert s3["legs"]["jerk_rms_deg_s3"] == pytest.approx(j_deg, rel=1e-6)
 
 
 @pytest.mark.parametrize("delay", [0.0, 0.1, 0.237, -0.05])

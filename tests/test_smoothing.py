@@ -115,9 +115,9 @@ def test_zero_phase_pipeline_keeps_the_gate_and_has_no_lag(shared: Path) -> None
     # the velocity limit still holds: no frame steps past a joint's limit
     steps = np.abs(np.diff(res.q_unbalanced, axis=0))
     assert np.all(steps <= robot.max_velocity_rad_s * np.diff(seq.t)[:, None] + 1e-9)
-    dt = 1 / seq.fps
-    got = delivered(robot, [(np.asarray(seq.positions), res.motion.q, dt)])
-    was = delivered(robot, [(np.asarray(seq.positions), paper.motion.q, dt)])
+    t = np.asarray(seq.t)
+    got = delivered(robot, [(np.asarray(seq.positions), res.motion.q, t)])
+    was = delivered(robot, [(np.asarray(seq.positions), paper.motion.q, t)])
     assert abs(got["lag_ms"]["arms"]["xcorr"]) < 35 < was["lag_ms"]["arms"]["xcorr"]
     assert got["fidelity_deg"]["limb_mean"] <= was["fidelity_deg"]["limb_mean"]
     with pytest.raises(ConfigError, match="zero_phase"):

@@ -97,7 +97,7 @@ def retarget_file(
     if csv:
         res.motion.to_csv(csv)
     # what the robot receives: smoothness and lag behind the operator (kinemimic.bench.metrics.delivered)
-    got = delivered(robot, [(res.positions_used, res.motion.q, 1.0 / res.motion.fps)], settings.mode)
+    got = delivered(robot, [(res.positions_used, res.motion.q, res.motion.t)], settings.mode)
     summary = {
         "output": str(out),
         "frames": len(res.motion),

@@ -166,25 +166,37 @@ def joint_groups(robot: RobotModel) -> dict[str, NDArray[np.bool_]]:
     return out
 
 
-def smoothness(motions: list[tuple[FloatArray, float]], groups: dict[str, NDArray[np.bool_]]) -> dict[str, Any]:
-    """Smoothness of joint trajectories ``motions``: a list of (Q (T, n) rad, dt s) recordings, each sampled
-    evenly. Per group (masks (n,)): the RMS joint acceleration (deg/s², second differences / dt²) and jerk
-    (deg/s³, third differences / dt³) over every joint and frame of the group, pooled over recordings (never
-    differenced across two), and the largest single-frame step (deg); ``max_step_deg`` over all joints."""
+def divided_differences(q: FloatArray, t: FloatArray, order: int) -> FloatArray:
+    """``order``! times the ``order``-th divided difference of samples q (T, ...) at times t (T,): the exact
+    derivative of that order of a polynomial of that degree, at any spacing of the samples (T − order rows)."""
+    d = np.asarray(q, dtype=np.float64)
+    t = np.asarray(t, dtype=np.float64)
+    shape = (-1,) + (1,) * (d.ndim - 1)
+    for k in range(1, order + 1):
+        d = k * (d[1:] - d[:-1]) / (t[k:] - t[:-k]).reshape(shape)
+    return d
+
+
+def smoothness(motions: list[tuple[FloatArray, FloatArray]], groups: dict[str, NDArray[np.bool_]]) -> dict[str, Any]:
+    """Smoothness of joint trajectories ``motions``: a list of (Q (T, n) rad, t (T,) s) recordings. Per group
+    (masks (n,)): the RMS joint acceleration (deg/s²) and jerk (deg/s³), from divided differences (exact for
+    polynomials however the frames are spaced: a dropped frame is no spike), over every joint and frame of the
+    group, pooled over recordings (never differenced across two), and the largest single-frame step (deg);
+    ``max_step_deg`` over all joints."""
     out: dict[str, Any] = {}
     top = 0.0
     for g, m in groups.items():
         if not m.any():
             continue
         acc, jerk, step = [], [], 0.0
-        for Q, dt in motions:
+        for Q, t in motions:
             q = np.rad2deg(np.asarray(Q, dtype=np.float64)[:, m])
             if q.shape[0] >= 2:
                 step = max(step, float(np.abs(np.diff(q, axis=0)).max()))
             if q.shape[0] >= 3:
-                acc.append((np.diff(q, 2, axis=0) / dt**2).ravel())
+                acc.append(divided_differences(q, t, 2).ravel())
             if q.shape[0] >= 4:
-                jerk.append((np.diff(q, 3, axis=0) / dt**3).ravel())
+                jerk.append(divided_differences(q, t, 3).ravel())
         top = max(top, step)
 
         def rms(parts: list[FloatArray]) -> float | None:
@@ -284,18 +296,20 @@ def segment_lag_ms(
 
 def delivered(
     robot: RobotModel,
-    recordings: list[tuple[FloatArray, FloatArray, float]],
+    recordings: list[tuple[FloatArray, FloatArray, FloatArray]],
     mode: str = "show",
     sinusoid_ms: dict[str, float | None] | None = None,
 ) -> dict[str, Any]:
     """What a user gets from joint angles on recordings: ``recordings`` holds (p_cam (T, 20, 3) the operator's
-    positions, Q (T, n) rad the motion, dt s), the same frames for every motion compared. ``fidelity_deg``
+    positions, Q (T, n) rad the motion, t (T,) s), the same frames for every motion compared (the lag on the
+    mean frame interval). ``fidelity_deg``
     (:meth:`Fidelity.summary` over all frames and segments, ``limb_mean`` over the eight limb segments),
     ``smoothness`` (:func:`smoothness`, arms, legs, trunk) and
     ``lag_ms`` per segment group: ``xcorr`` the delay behind the operator (:func:`segment_lag_ms`) and, when
     given, ``sinusoid_1hz`` the filters' delay on a 1 Hz sinusoid."""
     pairs, errs = [], []
-    for p, Q, dt in recordings:
+    for p, Q, t in recordings:
+        dt = float(np.mean(np.diff(t))) if len(t) > 1 else 1.0
         h = human_segments(p, mode)
         r = robot_segments(robot, Q)
         pairs.append((h, r, dt))
@@ -310,7 +324,7 @@ def delivered(
         lag["sinusoid_1hz_gain"] = sinusoid_ms["gain"]
     return {
         "fidelity_deg": {**fid.summary(), "limb_mean": round(float(np.concatenate(limbs).mean()), 2)},
-        "smoothness": smoothness([(Q, dt) for _, Q, dt in recordings], joint_groups(robot)),
+        "smoothness": smoothness([(Q, t) for _, Q, t in recordings], joint_groups(robot)),
         "lag_ms": lag,
     }
 

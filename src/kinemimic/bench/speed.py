@@ -563,8 +563,8 @@ def delivered_motion(
     s = replace(s, filters=replace(s.filters, preset=filter))
     pipe = Pipeline(robot, s)
     rate = stream_rate_hz if filter != "zero_phase" else float(np.median([seq.fps for _, seq in seqs]))
-    kin = [(np.asarray(seq.positions), pipe.run(seq).motion.q, 1.0 / seq.fps) for _, seq in seqs]
-    base = [(np.asarray(seq.positions), q, 1.0 / seq.fps) for (_, seq), q in zip(seqs, baseline_q, strict=True)]
+    kin = [(np.asarray(seq.positions), pipe.run(seq).motion.q, np.asarray(seq.t)) for _, seq in seqs]
+    base = [(np.asarray(seq.positions), q, np.asarray(seq.t)) for (_, seq), q in zip(seqs, baseline_q, strict=True)]
     out = {
         "filter": filter,
         "kinemimic": delivered(robot, kin, sinusoid_ms=filter_delay_ms(robot, s.filters, rate)),
