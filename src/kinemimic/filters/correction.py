@@ -46,8 +46,8 @@ class FilterSettings:
     persist: int = 4
     velocity_limit: bool = True
     preset: str = "paper"
-    one_euro_min_hz: tuple[float, float, float] = (1.0, 0.5, 0.3)
-    one_euro_beta: tuple[float, float, float] = (2.0, 0.5, 0.2)
+    one_euro_min_hz: tuple[float, float, float] = (1.0, 1.0, 0.3)
+    one_euro_beta: tuple[float, float, float] = (8.0, 3.0, 0.2)
     one_euro_d_hz: float = 1.0
     zero_phase_hz: tuple[float, float, float] = (3.0, 1.0, 0.5)
 
