@@ -31,6 +31,8 @@ def test_smoothness_recovers_known_acceleration_jerk_and_step() -> None:
     assert s["arms"]["jerk_rms_deg_s3"] == pytest.approx(0.0, abs=1e-3)
     assert s["legs"]["jerk_rms_deg_s3"] == pytest.approx(j_deg, rel=1e-3)
     assert s["trunk"]["max_step_deg"] == pytest.approx(7.0)
+    assert s["trunk"]["max_speed_deg_s"] == pytest.approx(7.0 * 30)
+    assert s["arms"]["max_speed_deg_s"] == pytest.approx(a_deg * (t[-1] + t[-2]) / 2, rel=1e-3)
     assert s["max_step_deg"] == max(s[g]["max_step_deg"] for g in groups)
     # two recordings are never differenced across: a jump between them is no step
     s2 = smoothness([(Q[:, :1], t), (Q[:, :1] + 1.0, t)], {"arms": np.array([True])})

@@ -119,6 +119,8 @@ def test_zero_phase_pipeline_keeps_the_gate_and_has_no_lag(shared: Path) -> None
     got = delivered(robot, [(np.asarray(seq.positions), res.motion.q, t)])
     was = delivered(robot, [(np.asarray(seq.positions), paper.motion.q, t)])
     assert abs(got["lag_ms"]["arms"]["xcorr"]) < 35 < was["lag_ms"]["arms"]["xcorr"]
+    vmax = float(np.rad2deg(robot.max_velocity_rad_s.max()))
+    assert max(got["smoothness"][g]["max_speed_deg_s"] for g in ("arms", "legs")) <= vmax * (1 + 1e-6)
     assert got["fidelity_deg"]["limb_mean"] <= was["fidelity_deg"]["limb_mean"]
     with pytest.raises(ConfigError, match="zero_phase"):
         zp.step(next(iter(seq)))

@@ -181,18 +181,20 @@ def smoothness(motions: list[tuple[FloatArray, FloatArray]], groups: dict[str, N
     """Smoothness of joint trajectories ``motions``: a list of (Q (T, n) rad, t (T,) s) recordings. Per group
     (masks (n,)): the RMS joint acceleration (deg/s²) and jerk (deg/s³), from divided differences (exact for
     polynomials however the frames are spaced: a dropped frame is no spike), over every joint and frame of the
-    group, pooled over recordings (never differenced across two), and the largest single-frame step (deg);
-    ``max_step_deg`` over all joints."""
+    group, pooled over recordings (never differenced across two), the largest single-frame step (deg; across a
+    gap in the frames too) and the largest speed (deg/s, the step over its frame's interval); ``max_step_deg``
+    over all joints."""
     out: dict[str, Any] = {}
     top = 0.0
     for g, m in groups.items():
         if not m.any():
             continue
-        acc, jerk, step = [], [], 0.0
+        acc, jerk, step, speed = [], [], 0.0, 0.0
         for Q, t in motions:
             q = np.rad2deg(np.asarray(Q, dtype=np.float64)[:, m])
             if q.shape[0] >= 2:
                 step = max(step, float(np.abs(np.diff(q, axis=0)).max()))
+                speed = max(speed, float(np.abs(divided_differences(q, t, 1)).max()))
             if q.shape[0] >= 3:
                 acc.append(divided_differences(q, t, 2).ravel())
             if q.shape[0] >= 4:
@@ -202,7 +204,12 @@ def smoothness(motions: list[tuple[FloatArray, FloatArray]], groups: dict[str, N
         def rms(parts: list[FloatArray]) -> float | None:
             return round(float(np.sqrt(np.mean(np.concatenate(parts) ** 2))), 1) if parts else None
 
-        out[g] = {"acc_rms_deg_s2": rms(acc), "jerk_rms_deg_s3": rms(jerk), "max_step_deg": round(step, 2)}
+        out[g] = {
+            "acc_rms_deg_s2": rms(acc),
+            "jerk_rms_deg_s3": rms(jerk),
+            "max_step_deg": round(step, 2),
+            "max_speed_deg_s": round(speed, 1),
+        }
     out["max_step_deg"] = round(top, 2)
     return out
 
