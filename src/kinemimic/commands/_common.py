@@ -59,6 +59,7 @@ def pipeline_settings(args: argparse.Namespace) -> PipelineSettings:
         leg_window=args.leg_window,
         trunk_window=args.trunk_window,
         calibration=getattr(args, "calibration", None),
+        filter=getattr(args, "filter", "paper"),
     )
 
 

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-from dataclasses import replace
 from pathlib import Path
 
 from kinemimic.commands._common import add_pipeline, add_robot, emit_json, load_robot, pipeline_settings
@@ -51,7 +50,6 @@ def run(args: argparse.Namespace) -> int:
     from kinemimic.batch.work import retarget_file
 
     settings = pipeline_settings(args)
-    settings = replace(settings, filters=replace(settings.filters, preset=args.filter))
     robot = load_robot(args)
     out = Path(args.output) if args.output else Path(args.input).with_suffix(".npz")
     outcome = retarget_file(args.input, out, robot, settings, args.format, args.body, args.csv, args.keep_skeleton)
@@ -66,6 +64,15 @@ def run(args: argparse.Namespace) -> int:
         print(
             f"  fidelity {f['mean']:.1f} deg mean, {f['p95']:.1f} deg p95; limit hits {res.limit_hits}; "
             f"outliers rejected {res.outliers_rejected}; {res.ms_per_frame:.3f} ms/frame"
+        )
+        sm, lag = summary["smoothness"], summary["lag_ms"]
+        print(
+            f"  filter {summary['filter']}: "
+            + "; ".join(
+                f"{g} RMS acceleration {sm[g]['acc_rms_deg_s2']:.0f} deg/s^2, lag {lag[g]['xcorr']} ms"
+                for g in ("arms", "legs")
+                if g in sm
+            )
         )
         if "video" in summary:
             v = summary["video"]

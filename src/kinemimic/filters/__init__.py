@@ -11,7 +11,7 @@ from kinemimic.filters.correction import (
     velocity_frame,
     window_samples,
 )
-from kinemimic.filters.smoothing import LIVE_PRESETS, PRESETS, OneEuro, euro_frame, smooth, zero_phase
+from kinemimic.filters.smoothing import LIVE_PRESETS, PRESETS, OneEuro, euro_frame, per_joint, smooth, zero_phase
 
 __all__ = [
     "LIVE_PRESETS",
@@ -27,6 +27,7 @@ __all__ = [
     "average_frame",
     "clamp",
     "gate_frame",
+    "per_joint",
     "velocity_frame",
     "window_samples",
 ]

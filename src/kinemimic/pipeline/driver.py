@@ -21,10 +21,10 @@ from kinemimic.filters import (
     OneEuro,
     OutlierGate,
     VelocityLimit,
+    per_joint,
     window_samples,
     zero_phase,
 )
-from kinemimic.filters.smoothing import per_joint
 from kinemimic.motion import MODES, JointCommand, Motion
 from kinemimic.pipeline import kernel as pipeline_kernel
 from kinemimic.retarget.solver import _T_POSE, Retargeter, RetargetSettings
