@@ -2,7 +2,8 @@
 retargeting → moving average → joint limits → velocity limit → the world's up direction and the operator's
 ankle heights along it → the COM and the feet → balance → limits → calibration. One call serves a whole
 recording (batch) and one frame (streaming): every stage's state lives in arrays the caller keeps, so both paths
-run the same code.
+run the same code. The smoother is the moving average or the One Euro filter; for the offline zero-phase one the
+driver runs :func:`front_frames` with it off, smooths the whole recording, and :func:`back_frames` does the rest.
 """
 
 from __future__ import annotations
