@@ -34,6 +34,13 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument(
         "--body", metavar="ID|INDEX", help="which body of a multi-body recording (NTU RGB+D; default: operator rule)"
     )
+    p.add_argument(
+        "--filter",
+        default="paper",
+        choices=("paper", "one_euro", "zero_phase"),
+        help="smoother: paper (6-sample moving average, the default), one_euro (live, low lag) or zero_phase "
+        "(forward-backward, no lag; whole recordings)",
+    )
     add_robot(p)
     add_pipeline(p)
     p.set_defaults(func=run)
@@ -57,6 +64,15 @@ def run(args: argparse.Namespace) -> int:
         print(
             f"  fidelity {f['mean']:.1f} deg mean, {f['p95']:.1f} deg p95; limit hits {res.limit_hits}; "
             f"outliers rejected {res.outliers_rejected}; {res.ms_per_frame:.3f} ms/frame"
+        )
+        sm, lag = summary["smoothness"], summary["lag_ms"]
+        print(
+            f"  filter {summary['filter']}: "
+            + "; ".join(
+                f"{g} RMS acceleration {sm[g]['acc_rms_deg_s2']:.0f} deg/s^2, lag {lag[g]['xcorr']} ms"
+                for g in ("arms", "legs")
+                if g in sm
+            )
         )
         if "video" in summary:
             v = summary["video"]

@@ -11,15 +11,23 @@ from kinemimic.filters.correction import (
     velocity_frame,
     window_samples,
 )
+from kinemimic.filters.smoothing import LIVE_PRESETS, PRESETS, OneEuro, euro_frame, per_joint, smooth, zero_phase
 
 __all__ = [
+    "LIVE_PRESETS",
+    "PRESETS",
     "FilterSettings",
+    "OneEuro",
+    "euro_frame",
+    "smooth",
+    "zero_phase",
     "MovingAverage",
     "OutlierGate",
     "VelocityLimit",
     "average_frame",
     "clamp",
     "gate_frame",
+    "per_joint",
     "velocity_frame",
     "window_samples",
 ]
