@@ -171,6 +171,9 @@ def test_trim_on_the_timeline_changes_the_duration(page, studio, msrc12_csv, art
           "the range to reach the server")  # fmt: skip
     page.get_by_role("button", name="Trim to range", exact=True).click()
     _wait(lambda: studio.motion.duration_s < before - 0.2 * before, 30, "the trim")
+    # the clip on disk follows the edit (written by the page's worker, so not at once)
+    _wait(lambda: abs(studio.library.load_motion(studio.clip).duration_s - (hi - lo)) < 0.05, 30,
+          "the trimmed clip on disk")  # fmt: skip
     on_disk = studio.library.load_motion(studio.clip)
     assert on_disk.duration_s == pytest.approx(hi - lo, abs=0.05)
     page.get_by_text(f"duration {studio.motion.duration_s:.2f} s").first.wait_for()
