@@ -323,7 +323,10 @@ def test_a_video_source_shows_its_frame_with_the_landmarks(robot: RobotModel, sh
     assert xs.max() - xs.min() < 0.6 * frame.shape[1]
 
 
-def test_a_bad_clip_is_reported_and_the_rest_of_the_library_loads(robot: RobotModel, tmp_path: Path) -> None:
+def test_a_bad_clip_is_reported_and_the_rest_of_the_library_loads(
+    robot: RobotModel, tmp_path: Path, shared: Path
+) -> None:
+    """(``shared``: the OP3's model is in the shared models folder.)"""
     from kinemimic.editing import ClipLibrary
     from kinemimic.studio.app import Studio
 
