@@ -33,6 +33,9 @@ log = logging.getLogger(__name__)
 DEFAULT_PORT = 8765
 #: Messages the server holds for a client that does not read (per client; the oldest go first).
 CLIENT_BACKLOG = 256
+# On close the server stays up this long after the final pose, so that its writers hand the last messages to the
+# viewers' sockets (the SDK has no flush; stopping at once can drop what is still queued).
+LINGER_S = 0.3
 START_TIMEOUT_S = 120.0
 
 # The mailbox (shared doubles): the command's sequence number, time, stability, whether a skeleton comes
@@ -213,6 +216,7 @@ def _serve(
             elif pub.static_pending:
                 pub.publish_static()
             if stop:
+                time.sleep(LINGER_S)
                 return
     finally:
         pub.stop()
