@@ -2,7 +2,7 @@
 the fall, which criterion tripped, the support phase and the model's COM margin before it, the physics COM margin,
 servo torque saturation and joints at their limits in the last second, and how fast the commanded COM moved.
 
-Run: ``python benchmarks/diagnose_falls.py [--datasets msrc12,utkinect-seg,msr-action3d] [--files a,b] [--jobs 2]``.
+Run: ``python benchmarks/diagnose_falls.py [--datasets msrc12,utkinect-seg,msr-action3d] [--files a,b] [--jobs 2] [--robot mbot|op3]``.
 """
 
 from __future__ import annotations
@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from functools import partial
 from multiprocessing import Pool
 
 import numpy as np
@@ -42,7 +43,9 @@ def _sequences(ds: str, path: str):  # type: ignore[no-untyped-def]
     return [(lab, s) for lab, s in split_segments(seq) if len(s) >= 4 and s.tracked.any()]
 
 
-def diagnose(item: tuple[str, str, str], balance_kw: dict | None = None, seed: int = 0) -> list[dict]:
+def diagnose(
+    item: tuple[str, str, str], balance_kw: dict | None = None, seed: int = 0, robot_name: str = "mbot"
+) -> list[dict]:
     from dataclasses import replace
     from pathlib import Path
 
@@ -53,7 +56,7 @@ def diagnose(item: tuple[str, str, str], balance_kw: dict | None = None, seed: i
     from kinemimic.sim import simulate_motion
 
     ds, path, _ = item
-    robot = RobotModel.load("mbot")
+    robot = RobotModel.load(robot_name)
     s = replace(PipelineSettings(), balance=settings_from_dict(BalanceSettings(), balance_kw or {}))
     rows = []
     for label, seq in _sequences(ds, path):
@@ -120,13 +123,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--datasets", default="msrc12,utkinect-seg,msr-action3d")
     ap.add_argument("--files", default="")
     ap.add_argument("--limit", type=int, default=0)
+    ap.add_argument("--robot", default="mbot")
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--json")
     ap.add_argument("--all", action="store_true", help="print the recordings that stand too")
     args = ap.parse_args(argv)
     items = _items(args.datasets.split(","), [x for x in args.files.split(",") if x], args.limit)
     with Pool(args.jobs) as pool:
-        rows = [r for rs in pool.imap(diagnose, items) for r in rs]
+        rows = [r for rs in pool.imap(partial(diagnose, robot_name=args.robot), items) for r in rs]
     for r in rows:
         if r["fell"] or args.all:
             print(json.dumps(r))

@@ -179,3 +179,41 @@ def test_retarget_balance_simulate_on_a_short_recording(op3: RobotModel, shared:
     rep = simulate_motion(res.motion, op3, seed=0)
     assert not rep.fell, rep.summary()
     assert np.nanmin(rep.com_margin_m) > 0.0
+
+
+def _swing_sole_heights(robot: RobotModel, res) -> np.ndarray:  # type: ignore[no-untyped-def]
+    """Per single-support frame, the swing sole's centre over the support sole's plane (m)."""
+    out = []
+    for i in np.nonzero(res.balance.support != 0)[0]:
+        s, w = ("r_sole", "l_sole") if res.balance.support[i] == 2 else ("l_sole", "r_sole")
+        d = robot.kinematics(res.motion.q[i])
+        R = d.site_xmat[robot.sites[s]].reshape(3, 3)
+        out.append(float(R[:, 2] @ (d.site_xpos[robot.sites[w]] - d.site_xpos[robot.sites[s]])))
+    return np.array(out)
+
+
+@pytest.mark.slow
+def test_the_swing_foot_is_held_on_the_floor_not_in_it_and_the_weight_shift_stands(
+    op3: RobotModel, shared: Path
+) -> None:
+    """The OP3's ankle roll axis lies 19 mm from its pitch anchor along the pitch axis. Placed and levelled by
+    the pitch anchors, the feet differed by that 19 mm times the sines of the two ankle rolls: on UTKinect s07
+    e02, as the weight moved onto the right foot and the ankles rolled 10-16°, the held swing foot went 9 mm
+    into the floor, pushed the robot over the support foot's outer edge and it fell. Placed by the ankles'
+    centres (where the axes meet) the held foot stays on the floor and the robot stands."""
+    from kinemimic._jit import plain
+    from kinemimic.sim import simulate_motion
+
+    seq = load(shared / "data" / "utkinect" / "joints_s07_e02.txt")
+    now = Pipeline(op3)
+    assert np.abs(now.balancer.params.ankle_offset[:, 1]).min() > 0.015  # the model's axes do not meet
+    before = Pipeline(op3)
+    p = before.balancer.params._replace(ankle_offset=np.zeros((2, 3)))
+    before.balancer.params, before.balancer.params_plain = p, plain(p)
+    h_before, res = _swing_sole_heights(op3, before.run(seq)), now.run(seq)
+    h_now = _swing_sole_heights(op3, res)
+    assert len(h_now) > 50
+    assert h_before.min() < -0.006  # the old placement: the swing foot 6+ mm into the floor
+    assert h_now.min() > -0.0005  # on the floor or above it
+    rep = simulate_motion(res.motion, op3, seed=0)
+    assert not rep.fell, rep.summary()

@@ -76,7 +76,18 @@ def _set(a, k, v):
 def params_from(t):
     """The :class:`BalanceParams` from its plain tuple (``kinemimic._jit.plain``)."""
     return BalanceParams(LegGeometry(*t[0]), ModelParams(*t[1]), SingleParams(*t[2]), StanceParams(*t[3]),
-                         TrustParams(*t[4]), LandingParams(*t[5]), t[6], t[7], t[8], t[9])  # fmt: skip
+                         TrustParams(*t[4]), LandingParams(*t[5]), t[6], t[7], t[8], t[9], t[10])  # fmt: skip
+
+
+@njit(cache=True, inline="always")
+def _ankle_centre(q_row, k, p):
+    """Leg ``k``'s vector (m) from its ankle pitch anchor to its ankle's centre at pose ``q_row``: the rest
+    vector ``p.ankle_offset[k]`` turned by the hip and the knee (zero where the ankle axes cross)."""
+    leg, idx = p.leg, p.leg.idx[k]
+    o = v3(p.ankle_offset[k])
+    for j in range(3, -1, -1):
+        o = vrot(leg.w[k, j], q_row[idx[j]], o)
+    return o
 
 
 @njit(cache=True)
@@ -254,9 +265,11 @@ def _level_step(q_row, wl, wr, p, scr, com_row, anc_row):
     max_step, leg_idx, standing = p.stance.max_step, p.leg.idx, p.standing
     if wl == 0.0 and wr == 0.0 and max_step > 0.0:
         c0 = v3(com_row)
-        mid = scale(add(anc_row[1], anc_row[3]), 0.5)
+        f_l = add(v3(anc_row[1]), _ankle_centre(q_row, 0, p))
+        f_r = add(v3(anc_row[3]), _ankle_centre(q_row, 1, p))
+        mid = scale(add(f_l, f_r), 0.5)
         up0 = unit(sub(c0, mid)) if p.model.center_com else (0.0, 0.0, 1.0)
-        step_h = abs(dot(sub(anc_row[1], anc_row[3]), up0))
+        step_h = abs(dot(sub(f_l, f_r), up0))
         if step_h > max_step:
             f_s = max_step / step_h
             for k in range(2):
@@ -373,13 +386,16 @@ def _planted_stance(q_row, dt, wl, wr, p, st, scr, com_row, anc_row):
 
 
 @njit(cache=True, inline="always")
-def _feet(anc_row, scr):
-    """The hips and feet (the pitch anchors), the legs' hip→heel directions and lengths into ``scr``."""
+def _feet(q_row, anc_row, p, scr):
+    """The feet (the ankles' centres) and the hips (their pitch anchors moved by the same vector, so that a
+    leg's hip→heel line and length stay those of its pitch anchors), the legs' hip→heel directions and
+    lengths into ``scr``."""
     ank, hip, dhat, D, D0 = scr.ank, scr.hip, scr.dhat, scr.D, scr.D0
     for k in range(2):
+        o = _ankle_centre(q_row, k, p)
         for j in range(3):
-            hip[k, j] = anc_row[2 * k, j]
-            ank[k, j] = anc_row[2 * k + 1, j]
+            hip[k, j] = anc_row[2 * k, j] + o[j]
+            ank[k, j] = anc_row[2 * k + 1, j] + o[j]
         dv = sub(ank[k], hip[k])
         D0[k] = norm(dv)
         D[k] = D0[k]
@@ -658,7 +674,7 @@ def balance_frame(q_row, t_i, h_l, h_r, face, edge, imu_r, imu_p, has_imu, com_r
     _planted_stance(q_row, dt, wl, wr, p, st, scr, com_row, anc_row)
 
     c = v3(com_row)
-    _feet(anc_row, scr)
+    _feet(q_row, anc_row, p, scr)
     v0, lift_l = _swing_height(c, wl, wr, p, st, scr)
     _hold_swing_foot(t_i, drop_last, wl, wr, v0, lift_l, p.single, st, scr)
 

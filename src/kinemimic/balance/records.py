@@ -104,7 +104,9 @@ class LandingParams(NamedTuple):
 class BalanceParams(NamedTuple):
     """Everything :func:`kinemimic.balance.kernel.balance_frame` reads but the frame: the legs' geometry, the
     groups above, the legs' rate limit (rad/s), the standing pose (n,) rad, the robot's forward kinematics
-    (``RobotModel.fk_params``) and the model joint ids of the anchors (hip and ankle pitch, left and right)."""
+    (``RobotModel.fk_params``), the model joint ids of the anchors (hip and ankle pitch, left and right) and,
+    per leg (2, 3) m in the rest pose, the vector from the ankle pitch anchor to the ankle's centre (where the
+    pitch axis meets the roll axis: the point fixed in the foot; zero when the axes cross at the anchor)."""
 
     leg: LegGeometry
     model: ModelParams
@@ -116,6 +118,7 @@ class BalanceParams(NamedTuple):
     standing: NDArray[np.float64]
     fk: tuple[Any, ...]
     anc_ids: NDArray[np.int64]
+    ankle_offset: NDArray[np.float64]
 
 
 class Scratch(NamedTuple):
@@ -188,6 +191,7 @@ def balance_params(
     standing_q: NDArray[np.float64],
     fk: tuple[Any, ...],
     anc_ids: NDArray[np.int64],
+    ankle_offset: NDArray[np.float64],
 ) -> BalanceParams:
     """The kernel's record of ``settings`` for one robot (degrees to rad; a feature that is off to the value
     the kernel reads as off)."""
@@ -244,4 +248,5 @@ def balance_params(
         standing=np.asarray(standing_q, np.float64),
         fk=fk,
         anc_ids=np.asarray(anc_ids, np.int64),
+        ankle_offset=np.ascontiguousarray(ankle_offset, np.float64).reshape(2, 3),
     )

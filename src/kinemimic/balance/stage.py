@@ -102,9 +102,30 @@ class Balancer:
             standing_q=robot.standing_q,
             fk=robot.fk_params,
             anc_ids=self.anchor_ids,
+            ankle_offset=self._ankle_offsets(),
         )
         #: the same as plain tuples, as the compiled code takes them (``kinemimic._jit.plain``)
         self.params_plain = plain(self.params)
+
+    def _ankle_offsets(self) -> FloatArray:
+        """Per leg (2, 3) m, in the rest pose: from the ankle pitch anchor to the nearest point of the ankle
+        roll axis on the pitch axis (the ankle's centre, fixed in the foot). The balance stage places and
+        levels the feet by these points: a robot whose ankle axes do not cross at the pitch anchor (the OP3's
+        are 19 mm apart along the pitch axis) would otherwise hold a swing foot a few mm into the floor once
+        its ankles roll."""
+        robot = self.robot
+        d = robot.kinematics(np.zeros(robot.n))
+        out = np.zeros((2, 3))
+        for k, side in enumerate(("l", "r")):
+            jp, jr = (int(robot.joint_ids[self.legs[side].idx[i]]) for i in (4, 5))
+            a, b = d.xaxis[jp] / np.linalg.norm(d.xaxis[jp]), d.xaxis[jr] / np.linalg.norm(d.xaxis[jr])
+            w = d.xanchor[jr] - d.xanchor[jp]
+            ab = float(a @ b)
+            if 1.0 - ab * ab < 1e-9:  # parallel axes: no single centre
+                continue
+            s = (float(w @ a) - float(w @ b) * ab) / (1.0 - ab * ab)
+            out[k] = s * a if abs(s) > 1e-9 else 0.0
+        return out
 
     # ---------------------------------------------------------------------------------------------- support
 
