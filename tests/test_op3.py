@@ -68,9 +68,14 @@ def test_loads_from_the_profile_with_roles_limits_and_sites(op3: RobotModel) -> 
     assert np.allclose(m.jnt_range[op3.joint_ids], np.stack([op3.lower_rad, op3.upper_rad], 1))
     lim = np.deg2rad(108.0)
     knees = {op3.roles["l_knee"], op3.roles["r_knee"]}
+    yaws = {op3.roles["l_hip_yaw"], op3.roles["r_hip_yaw"]}  # the human hip's rotation range
     for i in range(op3.n):
         if i in knees:
             assert op3.upper_rad[i] - op3.lower_rad[i] == pytest.approx(lim)
+        elif i in yaws:
+            assert op3.lower_rad[i] == pytest.approx(-np.deg2rad(45)) and op3.upper_rad[i] == pytest.approx(
+                np.deg2rad(45)
+            )
         else:
             assert op3.lower_rad[i] == pytest.approx(-lim) and op3.upper_rad[i] == pytest.approx(lim)
     # the hand is ROBOTIS's arm end, 0.15 m out along the forearm from the elbow
