@@ -317,3 +317,27 @@ def test_worker_killed_mid_run_loses_nothing(cluster, shared: Path, tmp_path: Pa
         assert (out / m).is_file()
     assert len(_records(out)) == len(files)
     _no_temporaries(out)
+
+
+def test_the_smoother_is_a_batch_option_and_part_of_the_key(cluster, shared: Path, tmp_path: Path, capsys) -> None:  # type: ignore[no-untyped-def]
+    """``batch --filter zero_phase`` writes what ``retarget --filter zero_phase`` writes; the same batch with
+    another smoother is not taken for done."""
+    from kinemimic.cli import main
+    from kinemimic.motion import Motion
+
+    ds = tmp_path / "ds"
+    ds.mkdir()
+    f = Path(shutil.copy(_ucla_files(shared, 1)[0], ds))
+    out = tmp_path / "out"
+    r = _batch(str(ds), "--out", str(out), "--scheduler", cluster.address, "--json", "--filter", "zero_phase")
+    assert r.returncode == 0, r.stderr
+    row = _table(out).iloc[0]
+    ref = tmp_path / "ref.npz"
+    assert main(["retarget", str(f), "-o", str(ref), "--filter", "zero_phase"]) == 0
+    zero = Motion.load(out / row["motion"])
+    np.testing.assert_array_equal(zero.q, Motion.load(ref).q)
+    r = _batch(str(ds), "--out", str(out), "--scheduler", cluster.address, "--json")  # the default, paper
+    s = json.loads(r.stdout)
+    assert r.returncode == 0 and s["done"] == 1 and s["reused"] == 0
+    paper = Motion.load(out / _table(out).iloc[0]["motion"])
+    assert np.abs(paper.q - zero.q).max() > 1e-3  # another smoother, another motion

@@ -45,7 +45,7 @@ def _robot(name: str, mjcf: str | None) -> Any:
 def _settings(options: dict[str, Any], mode: str) -> Any:
     from kinemimic.pipeline import settings_from_options
 
-    keys = ("no_balance", "window", "leg_window", "trunk_window", "calibration")
+    keys = ("no_balance", "window", "leg_window", "trunk_window", "calibration", "filter")
     return settings_from_options(mode=mode, **{k: options[k] for k in keys if k in options})
 
 

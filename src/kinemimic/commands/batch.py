@@ -30,6 +30,13 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--chunk", type=int, help="jobs per Dask task (default: 1, more beyond 20 000 jobs)")
     p.add_argument("--mjcf", metavar="PATH", help="the robot's MJCF (with a single --robot)")
     p.add_argument("--json", action="store_true", help="print a JSON summary on stdout")
+    p.add_argument(
+        "--filter",
+        default="paper",
+        choices=("paper", "one_euro", "zero_phase"),
+        help="smoother: paper (6-sample moving average, the default), one_euro (low lag) or zero_phase "
+        "(forward-backward over each whole recording, no lag)",
+    )
     add_pipeline(p)
     # --mode here also takes "both"
     for a in p._actions:
@@ -60,6 +67,7 @@ def run(args: argparse.Namespace) -> int:
         "body": args.body,
         "simulate": args.simulate,
         "seed": args.seed,
+        "filter": args.filter,
     }
     # Bad options fail here, once, not as one error row per file.
     from kinemimic.commands._common import pipeline_settings
