@@ -2,7 +2,8 @@
 the fall, which criterion tripped, the support phase and the model's COM margin before it, the physics COM margin,
 servo torque saturation and joints at their limits in the last second, and how fast the commanded COM moved.
 
-Run: ``python benchmarks/diagnose_falls.py [--datasets msrc12,utkinect-seg,msr-action3d] [--files a,b] [--jobs 2] [--robot mbot|op3]``.
+Run: ``python benchmarks/diagnose_falls.py [--datasets msrc12,utkinect-seg,msr-action3d] [--files a,b] [--jobs 2]
+[--robot mbot|op3]``.
 """
 
 from __future__ import annotations
