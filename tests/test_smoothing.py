@@ -142,3 +142,45 @@ def test_retarget_summary_reports_smoothness_and_lag(shared: Path, tmp_path: Pat
         assert s["smoothness"]["arms"]["acc_rms_deg_s2"] > 0
     assert out["zero_phase"]["filter"] == "zero_phase"
     assert abs(out["zero_phase"]["lag_ms"]["arms"]["xcorr"]) < out["paper"]["lag_ms"]["arms"]["xcorr"]
+
+
+def test_auto_smooths_by_the_source() -> None:
+    from kinemimic.filters import FilterSettings, for_source
+
+    f = FilterSettings(preset="auto")
+    clean = for_source(f, "bvh")
+    assert clean.preset == "zero_phase" and clean.zero_phase_hz == f.clean_hz
+    assert all(c > z for c, z in zip(f.clean_hz, f.zero_phase_hz))  # less smoothing than for a sensor, per group
+    for fmt in ("msrc12", "utkinect", "ntu-rgbd", "video", None):
+        assert for_source(f, fmt).preset == "paper"
+    assert for_source(FilterSettings(preset="one_euro"), "bvh").preset == "one_euro"  # a chosen preset stays
+
+
+@pytest.mark.slow
+def test_retarget_smooths_motion_capture_little_and_a_kinect_recording_as_the_paper(
+    shared: Path, tmp_path: Path, capsys
+) -> None:  # type: ignore[no-untyped-def]
+    """A BVH capture has no sensor noise: by default (``--filter auto``) it is smoothed at 8/4/2 Hz without lag,
+    and the robot follows it more closely than through the paper's average; a Kinect recording gets the
+    paper's average as before, to the bit."""
+    import json
+
+    from kinemimic.cli import main
+    from kinemimic.motion import Motion
+
+    def run(src: Path, name: str, *extra: str) -> dict:
+        capsys.readouterr()
+        assert main(["retarget", str(src), "-o", str(tmp_path / f"{name}.npz"), "--json", *extra]) == 0
+        return json.loads(capsys.readouterr().out)
+
+    bvh = shared / "data" / "bvh" / "bandai_dataset-1_punch_normal_001.bvh"
+    auto, paper = run(bvh, "auto", "--no-balance"), run(bvh, "paper", "--no-balance", "--filter", "paper")
+    assert auto["filter"] == "zero_phase" and paper["filter"] == "paper"
+    assert auto["fidelity_deg"]["mean"] < paper["fidelity_deg"]["mean"] - 2.0
+    legs = auto["fidelity_deg"]["per_segment"]["thigh"]["mean"]
+    assert legs < 0.5 * paper["fidelity_deg"]["per_segment"]["thigh"]["mean"]
+    assert abs(auto["lag_ms"]["arms"]["xcorr"]) < abs(paper["lag_ms"]["arms"]["xcorr"])
+    kin = shared / "data" / "msrc12" / "P2_1_11A_p12.csv"
+    a, p = run(kin, "kin_auto"), run(kin, "kin_paper", "--filter", "paper")
+    assert a["filter"] == "paper"
+    np.testing.assert_array_equal(Motion.load(tmp_path / "kin_auto.npz").q, Motion.load(tmp_path / "kin_paper.npz").q)

@@ -68,6 +68,7 @@ def retarget_file(
     retarget it onto ``robot`` and write the motion to ``output`` (``.npz``; ``.csv``; ``.mcap`` or a name
     without an extension: a ROS 2 bag; atomically), and ``csv`` too when given; ``keep_skeleton`` keeps the
     source skeleton in the motion file (a bag always does)."""
+    from kinemimic.filters import for_source
     from kinemimic.sources import detect_format, load
 
     t0 = time.perf_counter()
@@ -78,6 +79,8 @@ def retarget_file(
             raise ConfigError(f"--body {body}: {input} is {fmt}, one body per file (--body is for NTU RGB+D)")
         options["body"] = body
     seq = load(input, fmt, **options)
+    # --filter auto: the smoother the source needs (motion capture is clean, sensors are noisy)
+    settings = replace(settings, filters=for_source(settings.filters, seq.source.get("format", fmt)))
     pipe = Pipeline(robot, settings)
     res = pipe.run(seq)
     fid = fidelity(robot, res.positions_used, res.motion.q, settings.mode, mask=res.tracked)

@@ -32,10 +32,10 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--json", action="store_true", help="print a JSON summary on stdout")
     p.add_argument(
         "--filter",
-        default="paper",
-        choices=("paper", "one_euro", "zero_phase"),
-        help="smoother: paper (6-sample moving average, the default), one_euro (low lag) or zero_phase "
-        "(forward-backward over each whole recording, no lag)",
+        default="auto",
+        choices=("auto", "paper", "one_euro", "zero_phase"),
+        help="smoother: auto (the default: by the source, little for motion capture, the paper's average for "
+        "sensors), paper (6-sample moving average), one_euro (low lag) or zero_phase (forward-backward, no lag)",
     )
     add_pipeline(p)
     # --mode here also takes "both"

@@ -11,14 +11,26 @@ from kinemimic.filters.correction import (
     velocity_frame,
     window_samples,
 )
-from kinemimic.filters.smoothing import LIVE_PRESETS, PRESETS, OneEuro, euro_frame, per_joint, smooth, zero_phase
+from kinemimic.filters.smoothing import (
+    FILTER_CHOICES,
+    LIVE_PRESETS,
+    PRESETS,
+    OneEuro,
+    euro_frame,
+    for_source,
+    per_joint,
+    smooth,
+    zero_phase,
+)
 
 __all__ = [
+    "FILTER_CHOICES",
     "LIVE_PRESETS",
     "PRESETS",
     "FilterSettings",
     "OneEuro",
     "euro_frame",
+    "for_source",
     "smooth",
     "zero_phase",
     "MovingAverage",

@@ -35,7 +35,9 @@ class FilterSettings:
     ``velocity_limit``: apply the profile's joint velocity limits. ``preset`` the smoother
     (:mod:`kinemimic.filters.smoothing`): ``"paper"`` the moving average above, ``"one_euro"`` (live, low lag;
     ``one_euro_min_hz``, ``one_euro_beta`` (Hz per rad/s) per group: arms and the rest, legs, trunk, and
-    ``one_euro_d_hz``) or ``"zero_phase"`` (whole recordings only; ``zero_phase_hz`` per group)."""
+    ``one_euro_d_hz``) or ``"zero_phase"`` (whole recordings only; ``zero_phase_hz`` per group); ``"auto"``
+    is resolved per recording by :func:`kinemimic.filters.smoothing.for_source`: zero-phase at ``clean_hz``
+    for motion capture, the paper's average for sensors."""
 
     window: int = 6
     leg_window: int = 18
@@ -50,6 +52,7 @@ class FilterSettings:
     one_euro_beta: tuple[float, float, float] = (8.0, 3.0, 0.2)
     one_euro_d_hz: float = 1.0
     zero_phase_hz: tuple[float, float, float] = (3.0, 1.0, 0.5)
+    clean_hz: tuple[float, float, float] = (8.0, 4.0, 2.0)
 
 
 class OutlierGate:

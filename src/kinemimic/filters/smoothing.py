@@ -12,6 +12,11 @@
   padded by an odd reflection. The outlier gate still runs on the skeleton before it.
 
 Cut-offs are in Hz per group (arms and the rest, legs, trunk), so they mean the same at every rate.
+
+``"auto"`` (the offline commands' default) is not a smoother but a choice by the source, made by
+:func:`for_source` before the pipeline is built: motion capture (BVH) has no sensor noise and gets the zero-phase
+smoother at ``FilterSettings.clean_hz`` (8, 4 and 2 Hz: arms nearly untouched, the legs and trunk kept within
+what the static balance follows); Kinect-class sensors and camera pose get the paper's average.
 """
 
 from __future__ import annotations
@@ -32,6 +37,10 @@ FloatArray = NDArray[np.float64]
 
 #: the presets :class:`~kinemimic.filters.FilterSettings` accepts
 PRESETS = ("paper", "one_euro", "zero_phase")
+#: what the offline commands' ``--filter`` takes: a preset, or ``auto`` (by the source, :func:`for_source`)
+FILTER_CHOICES = (*PRESETS, "auto")
+#: recording formats without sensor noise (motion capture)
+CLEAN_FORMATS = frozenset({"bvh"})
 #: the presets a live stream can use
 LIVE_PRESETS = ("paper", "one_euro")
 
@@ -165,6 +174,19 @@ def zero_phase(Q: FloatArray, rate_hz: float, cutoff_hz: FloatArray) -> FloatArr
         _iir2(np.ascontiguousarray(y[::-1]), b, a, z)
         out[:, j] = z[::-1][pad : pad + T]
     return out
+
+
+def for_source(settings: FilterSettings, source_format: str | None) -> FilterSettings:
+    """``settings`` with preset ``"auto"`` resolved for a recording of ``source_format`` (``seq.source
+    ["format"]``): zero-phase at ``clean_hz`` for motion capture, the paper's average otherwise; any other
+    preset is returned as it is."""
+    from dataclasses import replace
+
+    if settings.preset != "auto":
+        return settings
+    if source_format in CLEAN_FORMATS:
+        return replace(settings, preset="zero_phase", zero_phase_hz=settings.clean_hz)
+    return replace(settings, preset="paper")
 
 
 def smooth(

@@ -16,6 +16,7 @@ from kinemimic._jit import plain
 from kinemimic.balance import Balancer, BalanceResult, BalanceSettings, BalanceState
 from kinemimic.errors import ConfigError, InputFormatError
 from kinemimic.filters import (
+    FILTER_CHOICES,
     PRESETS,
     FilterSettings,
     MovingAverage,
@@ -359,8 +360,8 @@ def settings_from_options(
     """The pipeline's settings from the command line's options: the mode, the balance stage off, the moving
     averages' windows (samples of a 30 Hz sensor), a calibration file (TOML) and the smoother preset
     (``FilterSettings.preset``); a bad value is a one-line ConfigError naming the option."""
-    if filter not in PRESETS:
-        raise ConfigError(f"--filter {filter!r}: choose one of {', '.join(PRESETS)}")
+    if filter not in FILTER_CHOICES:
+        raise ConfigError(f"--filter {filter!r}: choose one of {', '.join(FILTER_CHOICES)}")
     for opt, val in (("--window", window), ("--leg-window", leg_window), ("--trunk-window", trunk_window)):
         if val < 1:
             raise ConfigError(f"{opt} {val}: must be at least 1")
