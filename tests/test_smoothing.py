@@ -150,7 +150,8 @@ def test_auto_smooths_by_the_source() -> None:
     f = FilterSettings(preset="auto")
     clean = for_source(f, "bvh")
     assert clean.preset == "zero_phase" and clean.zero_phase_hz == f.clean_hz
-    assert all(c > z for c, z in zip(f.clean_hz, f.zero_phase_hz))  # less smoothing than for a sensor, per group
+    # less smoothing than for a sensor, in every group
+    assert all(c > z for c, z in zip(f.clean_hz, f.zero_phase_hz, strict=True))
     for fmt in ("msrc12", "utkinect", "ntu-rgbd", "video", None):
         assert for_source(f, fmt).preset == "paper"
     assert for_source(FilterSettings(preset="one_euro"), "bvh").preset == "one_euro"  # a chosen preset stays
@@ -182,5 +183,5 @@ def test_retarget_smooths_motion_capture_little_and_a_kinect_recording_as_the_pa
     assert abs(auto["lag_ms"]["arms"]["xcorr"]) < abs(paper["lag_ms"]["arms"]["xcorr"])
     kin = shared / "data" / "msrc12" / "P2_1_11A_p12.csv"
     a, p = run(kin, "kin_auto"), run(kin, "kin_paper", "--filter", "paper")
-    assert a["filter"] == "paper"
+    assert a["filter"] == p["filter"] == "paper"
     np.testing.assert_array_equal(Motion.load(tmp_path / "kin_auto.npz").q, Motion.load(tmp_path / "kin_paper.npz").q)
