@@ -99,3 +99,32 @@ def test_filter_delay_of_the_paper_preset(shared) -> None:  # noqa: ANN001
     assert d["trunk"] is None
     assert d["gain"]["trunk"] < 0.05
     assert filter_delay_ms(robot, FilterSettings(preset="zero_phase"), 30.0)["arms"] == pytest.approx(0, abs=0.5)
+
+
+def test_jumps_count_frames_faster_than_two_turns_a_second() -> None:
+    from kinemimic.bench.metrics import jumps
+
+    t = np.arange(60) / 30.0
+    q = np.zeros((60, 3))
+    q[:, 0] = np.deg2rad(20.0) * np.arange(60)  # 600 deg/s: fast, not a jump
+    q[30:, 1] = np.deg2rad(90.0)  # a branch switch: 90 deg in one frame
+    q[:, 2] = np.deg2rad(179.0 + 2.0 * (np.arange(60) % 2))  # across +-180 deg: 2 deg steps once wrapped
+    j = jumps(q, t)
+    assert j == {"frames": 1, "per_joint": {1: 1}}
+    assert jumps(q, t, np.array([True, False, True]))["frames"] == 0
+    q[30, 0] += np.deg2rad(60.0)  # two joints jump in one frame (it counts once), one on the way back
+    assert jumps(q, t)["frames"] == 2
+
+
+@pytest.mark.slow
+def test_retarget_reports_the_closed_forms_jumps_and_the_robot_gets_none(shared, tmp_path) -> None:  # noqa: ANN001
+    """The closed form's arms jump between frames (Kinect noise near a straight elbow, branch switches); what
+    reaches the robot is bounded by the servos' velocity limits (300 deg/s on the M-bot), so never a jump."""
+    from kinemimic.batch.work import retarget_file
+    from kinemimic.pipeline import PipelineSettings
+    from kinemimic.robot import RobotModel
+
+    s = retarget_file(shared / "data" / "msrc12" / "P1_2_3_p08.csv", tmp_path / "m.npz", RobotModel.load("mbot"),
+                      PipelineSettings()).summary  # fmt: skip
+    assert s["arm_jumps"]["retarget"] > 0
+    assert s["arm_jumps"]["delivered"] == 0

@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from kinemimic.bench.metrics import delivered, fidelity
+from kinemimic.bench.metrics import delivered, fidelity, joint_groups, jumps
 from kinemimic.errors import ConfigError
 from kinemimic.motion import Motion
 from kinemimic.pipeline import Pipeline, PipelineResult, PipelineSettings
@@ -101,6 +101,11 @@ def retarget_file(
         res.motion.to_csv(csv)
     # what the robot receives: smoothness and lag behind the operator (kinemimic.bench.metrics.delivered)
     got = delivered(robot, [(res.positions_used, res.motion.q, res.motion.t)], settings.mode)
+    # jumps: the closed form's own output (a switch of arm branch, the shoulder's singular cone) and what the
+    # robot receives after the filters and velocity limits
+    arms = joint_groups(robot)["arms"]
+    raw = pipe.retargeter.solve(res.positions_used, mode=settings.mode).q
+    jumped = {"retarget": jumps(raw, res.motion.t, arms), "delivered": jumps(res.motion.q, res.motion.t, arms)}
     summary = {
         "output": str(out),
         "frames": len(res.motion),
@@ -113,6 +118,7 @@ def retarget_file(
         "filter": settings.filters.preset,
         "smoothness": got["smoothness"],
         "lag_ms": got["lag_ms"],
+        "arm_jumps": {k: v["frames"] for k, v in jumped.items()},
         "limit_hits": res.limit_hits,
         "outliers_rejected": res.outliers_rejected,
         "ms_per_frame": round(res.ms_per_frame, 4),

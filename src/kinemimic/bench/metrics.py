@@ -166,6 +166,28 @@ def joint_groups(robot: RobotModel) -> dict[str, NDArray[np.bool_]]:
     return out
 
 
+#: a joint moving faster than this (deg/s) between two frames has jumped: two turns a second, past any servo's
+#: limit and a human arm's speed outside a throw; it is what a switch of solution branch or a pass through the
+#: shoulder's singular cone looks like
+JUMP_DEG_S = 720.0
+
+
+def jumps(q: FloatArray, t: FloatArray, mask: NDArray[np.bool_] | None = None, deg_s: float = JUMP_DEG_S) -> dict:
+    """The frames where a joint of ``mask`` (n,) (default all) jumped: moved faster than ``deg_s`` from the
+    frame before, angles (T, n) rad at times (T,) s. Returns ``{"frames": count, "per_joint": {index: count}}``
+    (a frame counts once however many joints jump in it)."""
+    q = np.asarray(q, dtype=np.float64)
+    t = np.asarray(t, dtype=np.float64)
+    if len(q) < 2:
+        return {"frames": 0, "per_joint": {}}
+    m = np.ones(q.shape[1], bool) if mask is None else np.asarray(mask, bool)
+    step = np.abs(np.angle(np.exp(1j * np.diff(q[:, m], axis=0))))  # wrapped, rad
+    fast = np.degrees(step) > deg_s * np.diff(t)[:, None]
+    idx = np.nonzero(m)[0]
+    per = {int(idx[j]): int(c) for j, c in enumerate(fast.sum(0)) if c}
+    return {"frames": int(fast.any(1).sum()), "per_joint": per}
+
+
 def divided_differences(q: FloatArray, t: FloatArray, order: int) -> FloatArray:
     """``order``! times the ``order``-th divided difference of samples q (T, ...) at times t (T,): the exact
     derivative of that order of a polynomial of that degree, at any spacing of the samples (T − order rows)."""
