@@ -629,6 +629,26 @@ def test_edit_cli_applies_ops_in_order(tmp_path: Path, robot: RobotModel, capsys
     assert json.loads(capsys.readouterr().out)["duration_s"] == pytest.approx(2.0, abs=0.03)
 
 
+def test_edit_cli_deletes_a_range_and_joins_the_rest(
+    tmp_path: Path, robot: RobotModel, capsys: pytest.CaptureFixture[str]
+) -> None:
+    t = np.arange(250) / 50.0  # 0 to 4.98 s
+    q = np.tile(robot.standing_q, (250, 1))
+    j = robot.roles["l_elbow"]
+    q[:, j] = np.where(t < 2.0, 0.0, 0.8)  # a step at 2 s, inside the range cut out
+    src = make_motion(q, 50.0, robot).save(tmp_path / "in.npz")
+    out = tmp_path / "out.npz"
+    assert main(["edit", str(src), "-o", str(out), "--delete", "1:3", "--blend", "0.4", "--json"]) == 0
+    s = json.loads(capsys.readouterr().out)
+    m = Motion.load(out)
+    assert s["duration_s"] < 4.98 - 1.5  # two seconds gone (less what the blend overlaps)
+    np.testing.assert_array_equal(m.q[m.t < 0.99 - 0.4, j], 0.0)  # before the cut, untouched
+    assert np.isclose(m.q[-1, j], 0.8)  # after it, what followed
+    assert s["velocity_limit_hits"] == []  # the join is blended within the velocity limits
+    assert main(["edit", str(src), "-o", str(out), "--delete", "0:10"]) == 2  # nothing left: one line, exit 2
+    assert "--delete" in capsys.readouterr().err
+
+
 def test_edit_cli_bad_input_exits_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     good = make_motion(np.tile(_ROBOT.standing_q, (20, 1)), 50.0).save(tmp_path / "good.npz")
     other = Motion(t=np.arange(3) / 50, q=np.zeros((3, 2)), joint_names=("a", "b"), fps=50, robot="op3")

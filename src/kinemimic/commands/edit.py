@@ -3,7 +3,8 @@
 The operations run in the order given on the command line, each on the result of the one before:
 ``--trim START:END`` (s; either side may be empty), ``--speed X`` (X times as fast, within the velocity
 limits), ``--mirror``, ``--concat B.npz`` with an optional ``--blend S`` right after it (s, default 0.5),
-``--keyframe T JOINT=DEG[,JOINT=DEG...]`` (the pose held at T s, blended over ``--window`` s each side).
+``--keyframe T JOINT=DEG[,JOINT=DEG...]`` (the pose held at T s, blended over ``--window`` s each side),
+``--delete START:END`` (that range cut out and the rest joined, with an optional ``--blend S`` right after it).
 """
 
 from __future__ import annotations
@@ -45,7 +46,13 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--mirror", action=_Op, nargs=0, help="swap left and right (face-to-face mirror)")
     p.add_argument("--concat", action=_Op, metavar="B.npz", help="append motion B, blended in over --blend s")
     p.add_argument(
-        "--blend", action=_Op, metavar="S", help=f"after --concat: the blend into B, s (default {DEFAULT_BLEND_S})"
+        "--delete", action=_Op, metavar="START:END", help="cut START to END s out and join the rest, blended"
+    )
+    p.add_argument(
+        "--blend",
+        action=_Op,
+        metavar="S",
+        help=f"after --concat or --delete: the blend across the join, s (default {DEFAULT_BLEND_S})",
     )
     p.add_argument(
         "--keyframe", action=_Op, nargs=2, metavar=("T", "JOINT=DEG[,...]"), help="hold these angles (deg) at T s"
@@ -115,16 +122,16 @@ def run(args: argparse.Namespace) -> int:
     plan: list[tuple[str, Any]] = []
     for k, (op, val) in enumerate(steps):
         if op == "blend":
-            if not plan or plan[-1][0] != "concat" or plan[-1][1][1] is not None:
-                raise ConfigError("--blend must follow a --concat")
-            plan[-1] = ("concat", (plan[-1][1][0], _float("--blend", val)))
-        elif op == "concat":
-            plan.append(("concat", (val, None)))
+            if not plan or plan[-1][0] not in ("concat", "delete") or plan[-1][1][1] is not None:
+                raise ConfigError("--blend must follow a --concat or a --delete")
+            plan[-1] = (plan[-1][0], (plan[-1][1][0], _float("--blend", val)))
+        elif op in ("concat", "delete"):
+            plan.append((op, (val, None)))
         else:
             plan.append((op, val))
         del k
     if not plan:
-        raise ConfigError("no operation given: use --trim, --speed, --mirror, --concat or --keyframe")
+        raise ConfigError("no operation given: use --trim, --speed, --mirror, --concat, --delete or --keyframe")
     notes: list[str] = []
     try:
         for op, val in plan:
@@ -142,6 +149,10 @@ def run(args: argparse.Namespace) -> int:
                 other = _load(path, robot, "--concat " + path)
                 blend = DEFAULT_BLEND_S if blend is None else blend
                 motion = editing.concat(motion, other, min(blend, other.duration_s))
+            elif op == "delete":
+                text, blend = val
+                a, b = _trim_range(text, motion.duration_s)
+                motion = editing.delete_range(motion, a, b, DEFAULT_BLEND_S if blend is None else blend)
             elif op == "keyframe":
                 t_text, pose_text = val
                 kt, pose = _float("--keyframe", t_text), _pose(pose_text, motion)
