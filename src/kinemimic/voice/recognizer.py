@@ -61,13 +61,16 @@ COMMAND_IDS: tuple[str, ...] = ("stop", "start", "switch_operator", "off", "show
 CONFIRM = "confirm"
 
 #: Default minimum confidence for a command, and the per-command ones that replace it: stricter for the dangerous
-#: ``off``, looser for ``stop`` (stopping is the safe direction; on the tuning set it triggered on nothing).
-MIN_CONFIDENCE = 0.07
-STRICT_CONFIDENCE: dict[str, float] = {"off": 0.12, "stop": 0.02}
+#: ``off``, looser for ``stop`` (stopping is the safe direction), stricter for ``show_mode``: a Caribbean voice's
+#: "turn off" in noise is heard as show mode, at a confidence up to 0.17 on the tuning set, where a real show
+#: mode is mostly far above (126 of 134 at 0.2).
+MIN_CONFIDENCE = 0.02
+STRICT_CONFIDENCE: dict[str, float] = {"off": 0.12, "stop": 0.01, "show_mode": 0.25}
 
 # Prior weight of the command alternative against the garbage loop (written in decimal: the JSGF parser
-# does not read exponents). Tuned on synthetic speech: lower loses commands in noise to the garbage loop.
-_COMMAND_WEIGHT = "100000000000000000000.0"
+# does not read exponents). Tuned on synthetic speech: lower loses commands in noise to the garbage loop; 1e24 and
+# more let a "turn off" through as show mode on the tuning voices.
+_COMMAND_WEIGHT = "10000000000000000000000.0"
 # Prior weight of the single-word alternative (the same scale).
 _WORD_WEIGHT = "10000000000000000.0"
 # Loud frames (see _loud_frames) a hypothesis may leave to silence/noise fillers before it is rejected.
@@ -111,7 +114,9 @@ NEAR_COMMAND_WORDS: frozenset[str] = frozenset(
 )
 # Minimum phone-loop margin (see Recognizer.recognize): the command path's acoustic score per frame minus that
 # of a free phone loop on the same audio, natural log units per 10 ms frame.
-MIN_MARGIN = -60.0
+MIN_MARGIN = -70.0
+# Level of the comfort noise added before decoding, in dB below the loudest 10 ms frame (see _comfort_noise).
+_FLOOR_DB = -50.0
 
 _ID_RE = re.compile(r"^[a-z][a-z0-9_]*$")
 _WORD_RE = re.compile(r"^[a-z']+$")
@@ -231,12 +236,31 @@ def _loud_frames(samples: np.ndarray) -> np.ndarray:
     return energy > threshold
 
 
+def _comfort_noise(samples: np.ndarray) -> np.ndarray:
+    """``samples`` plus white noise 50 dB below the loudest frame (fixed seed: the same input, the same output).
+
+    A synthetic or digitally gated utterance has exact zeros between and around the words; pocketsphinx's batch
+    cepstral mean then comes from frames far quieter than any room, and the speech frames look too loud to the
+    model. A microphone never delivers zeros; the floor puts the silence where a quiet room's would be and is
+    far below the noise of any real recording, which it leaves unchanged in practice.
+    """
+    hop = SAMPLE_RATE // FRAME_RATE
+    n = len(samples) // hop
+    if n == 0:
+        return samples
+    xf = samples.astype(np.float64)
+    peak = float(np.sqrt(np.mean(xf[: n * hop].reshape(n, hop) ** 2, axis=1)).max())
+    noise = np.random.default_rng(0).standard_normal(len(xf)) * peak * 10.0 ** (_FLOOR_DB / 20.0)
+    return np.clip(np.round(xf + noise), -32768, 32767).astype(np.int16)
+
+
 class Recognizer:
     """Command recognition on one utterance with pocketsphinx's bundled en-us model.
 
     ``phrases``: command id -> phrase(s) (default :data:`DEFAULT_PHRASES`); every word must be in the
     pronunciation dictionary (ConfigError otherwise). ``min_confidence`` applies to all commands,
-    ``strict`` replaces it per command id (default :data:`STRICT_CONFIDENCE`: ``off`` 0.12, ``stop`` 0.02);
+    ``strict`` replaces it per command id (default :data:`STRICT_CONFIDENCE`: ``off`` 0.12, ``stop`` 0.01,
+    ``show_mode`` 0.25);
     ``min_margin`` is the least phone-loop margin (:data:`MIN_MARGIN`).
     ``model_dir``/``dictionary`` override the bundled acoustic model folder and dictionary.
     """
@@ -303,6 +327,7 @@ class Recognizer:
         if len(x) < SAMPLE_RATE // 10 or not np.any(x):
             return Recognition(None, 0.0, "", "no speech")
         loud = _loud_frames(x)
+        x = _comfort_noise(x)
         with self._lock:
             hyp, segs = self._decode("commands", x)
         if hyp is None:
