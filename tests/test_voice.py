@@ -223,6 +223,30 @@ def test_recognizer_silence_and_noise(recognizer: voice.Recognizer) -> None:
         recognizer.recognize(np.zeros((100, 2), dtype=np.int16))
 
 
+def test_comfort_noise_fills_digital_silence_only() -> None:
+    from kinemimic.voice.recognizer import _comfort_noise
+
+    rng = np.random.default_rng(1)
+    speech = (rng.standard_normal(8000) * 3000).astype(np.int16)
+    x = np.concatenate([np.zeros(4000, np.int16), speech, np.zeros(4000, np.int16)])
+    y = _comfort_noise(x)
+    assert y.dtype == np.int16 and y.shape == x.shape
+    assert np.array_equal(y, _comfort_noise(x))  # deterministic: the same utterance decodes the same way
+    quiet = y[:4000].astype(np.float64)
+    level = 20 * np.log10(np.sqrt(np.mean(quiet**2)) / 3000.0)
+    assert -53.0 < level < -47.0  # the silence is now a quiet room's, 50 dB below the speech
+    diff = (y[4000:12000].astype(np.float64) - speech) / 3000.0
+    assert np.sqrt(np.mean(diff**2)) < 0.01  # the speech itself is left alone
+    assert np.array_equal(_comfort_noise(np.zeros(50, np.int16)), np.zeros(50, np.int16))
+
+
+def test_thresholds_order_by_danger(recognizer: voice.Recognizer) -> None:
+    # stopping is the safe direction, "off" the dangerous one; show mode is what a noisy "turn off" resembles
+    t = recognizer.threshold
+    assert t("stop") <= t("start") == t("mirror_mode") == recognizer.min_confidence < t("off") < t("show_mode")
+    assert voice.Recognizer(strict={}).threshold("off") == voice.recognizer.MIN_CONFIDENCE
+
+
 def test_missing_pocketsphinx_is_missing_extra(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setitem(sys.modules, "pocketsphinx", None)
     with pytest.raises(MissingExtraError) as info:
