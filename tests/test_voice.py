@@ -247,6 +247,15 @@ def test_thresholds_order_by_danger(recognizer: voice.Recognizer) -> None:
     assert voice.Recognizer(strict={}).threshold("off") == voice.recognizer.MIN_CONFIDENCE
 
 
+@needs_espeak
+def test_off_must_beat_every_other_command(monkeypatch: pytest.MonkeyPatch, recognizer: voice.Recognizer) -> None:
+    x = vc.synthesize("turn off", "en-us", 150)  # a tuning voice
+    assert recognizer.recognize(x).command == "off"
+    monkeypatch.setattr(voice.recognizer, "RIVAL_MARGIN", {"off": 1e9})
+    r = voice.Recognizer().recognize(x)
+    assert r.command is None and r.text == "turn off" and r.reason.startswith("rival margin")
+
+
 def test_missing_pocketsphinx_is_missing_extra(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setitem(sys.modules, "pocketsphinx", None)
     with pytest.raises(MissingExtraError) as info:

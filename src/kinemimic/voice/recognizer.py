@@ -115,6 +115,11 @@ NEAR_COMMAND_WORDS: frozenset[str] = frozenset(
 # Minimum phone-loop margin (see Recognizer.recognize): the command path's acoustic score per frame minus that
 # of a free phone loop on the same audio, natural log units per 10 ms frame.
 MIN_MARGIN = -70.0
+# Commands that must also win against every other command by this rival margin (see Recognizer.recognize):
+# the command's path score decoded alone minus the best other command's, per 10 ms frame of the utterance (log
+# base of the decoder). Only for the dangerous ``off``: on the tuning voices every accepted "turn off" won by 8.4
+# or more.
+RIVAL_MARGIN: dict[str, float] = {"off": 4.0}
 # Level of the comfort noise added before decoding, in dB below the loudest 10 ms frame (see _comfort_noise).
 _FLOOR_DB = -50.0
 
@@ -309,6 +314,13 @@ class Recognizer:
             self._decoder.add_allphone_file("phones", str(model_root / "en-us-phone.lm.bin"))
         except (RuntimeError, ValueError) as exc:
             raise ConfigError(f"voice: cannot load the phone loop: {exc}") from exc
+        # Per command that needs a rival margin: a grammar of its phrases alone and one of all the other phrases.
+        self._rival = {c: m for c, m in RIVAL_MARGIN.items() if c in self.phrases and len(self.phrases) > 1}
+        for cid in self._rival:
+            others = [p for c, ps_ in self.phrases.items() if c != cid for p in ps_]
+            for name, alts in ((f"only_{cid}", self.phrases[cid]), (f"rival_{cid}", others)):
+                grammar = f"#JSGF V1.0;\ngrammar {name};\npublic <utterance> = {' | '.join(alts)};\n"
+                self._decoder.add_jsgf_string(name, grammar)
         self._decoder.activate_search("commands")
         self._by_text = {p: cid for cid, ps_ in self.phrases.items() for p in ps_}
         self._log_base = math.log(float(self._decoder.config["logbase"]))
@@ -364,6 +376,16 @@ class Recognizer:
             return replace(rec, command=None, reason=f"confidence below {self.threshold(cid):.2f}")
         if margin < self.min_margin:
             return replace(rec, command=None, reason=f"phone-loop margin {margin:.1f} below {self.min_margin:g}")
+        if cid in self._rival:
+            # The command decoded alone against the best of all the other commands: a "turn off" that is really
+            # there beats "stop" clearly; a bare "stop" forced onto "turn off" does not.
+            with self._lock:
+                own, _ = self._decode(f"only_{cid}", x)
+                other, _ = self._decode(f"rival_{cid}", x)
+            if own is None or other is not None:
+                rival = -math.inf if own is None else (self._score(own) - self._score(other)) / max(len(loud), 1)
+                if rival < self._rival[cid]:
+                    return replace(rec, command=None, reason=f"rival margin {rival:.1f} below {self._rival[cid]:g}")
         return rec
 
     def _decode(self, search: str, x: np.ndarray) -> tuple[object, list]:
@@ -374,6 +396,10 @@ class Recognizer:
         d.end_utt()
         hyp = d.hyp()
         return hyp, (list(d.seg()) if hyp is not None else [])
+
+    def _score(self, hyp) -> float:
+        """A hypothesis' path score (acoustic and grammar, log base of the decoder)."""
+        return math.log(max(hyp.score, 1e-300)) / self._log_base
 
     def _ascore(self, seg) -> float:
         """A segment's acoustic log score (log base of the decoder)."""
