@@ -241,9 +241,10 @@ def test_comfort_noise_fills_digital_silence_only() -> None:
 
 
 def test_thresholds_order_by_danger(recognizer: voice.Recognizer) -> None:
-    # stopping is the safe direction, "off" the dangerous one; show mode is what a noisy "turn off" resembles
+    # stopping is the safe direction; "off" and "start" (the robot moves) the dangerous ones; show mode is what a
+    # noisy "turn off" resembles
     t = recognizer.threshold
-    assert t("stop") <= t("start") == t("mirror_mode") == recognizer.min_confidence < t("off") < t("show_mode")
+    assert t("stop") <= t("mirror_mode") == recognizer.min_confidence < t("start") <= t("off") < t("show_mode")
     assert voice.Recognizer(strict={}).threshold("off") == voice.recognizer.MIN_CONFIDENCE
 
 

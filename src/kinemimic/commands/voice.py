@@ -41,8 +41,8 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         "--min-confidence",
         type=float,
         metavar="X",
-        help="minimum confidence of a command, 0..1 (default 0.02; 'off' needs 0.12, 'show_mode' 0.25 and 'stop' "
-        "0.01 whatever X is)",
+        help="minimum confidence of a command, 0..1 (default 0.02; 'off' needs 0.12, 'start' 0.1, 'show_mode' "
+        "0.25 and 'stop' 0.01 whatever X is)",
     )
     p.add_argument("--device", metavar="DEV", help="live: sounddevice input device (index or name)")
     p.add_argument("--duration", type=float, metavar="SEC", help="live: stop listening after SEC seconds")

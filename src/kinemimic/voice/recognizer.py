@@ -61,11 +61,12 @@ COMMAND_IDS: tuple[str, ...] = ("stop", "start", "switch_operator", "off", "show
 CONFIRM = "confirm"
 
 #: Default minimum confidence for a command, and the per-command ones that replace it: stricter for the dangerous
-#: ``off``, looser for ``stop`` (stopping is the safe direction), stricter for ``show_mode``: a Caribbean voice's
+#: ``off`` and for ``start``, which sets the robot moving (sentences forced onto "robot begin" reach 0.04),
+#: looser for ``stop`` (stopping is the safe direction), stricter for ``show_mode``: a Caribbean voice's
 #: "turn off" in noise is heard as show mode, at a confidence up to 0.17 on the tuning set, where a real show
 #: mode is mostly far above (126 of 134 at 0.2).
 MIN_CONFIDENCE = 0.02
-STRICT_CONFIDENCE: dict[str, float] = {"off": 0.12, "stop": 0.01, "show_mode": 0.25}
+STRICT_CONFIDENCE: dict[str, float] = {"off": 0.12, "start": 0.1, "stop": 0.01, "show_mode": 0.25}
 
 # Prior weight of the command alternative against the garbage loop (written in decimal: the JSGF parser
 # does not read exponents). Tuned on synthetic speech: lower loses commands in noise to the garbage loop; 1e24 and
@@ -264,8 +265,8 @@ class Recognizer:
 
     ``phrases``: command id -> phrase(s) (default :data:`DEFAULT_PHRASES`); every word must be in the
     pronunciation dictionary (ConfigError otherwise). ``min_confidence`` applies to all commands,
-    ``strict`` replaces it per command id (default :data:`STRICT_CONFIDENCE`: ``off`` 0.12, ``stop`` 0.01,
-    ``show_mode`` 0.25);
+    ``strict`` replaces it per command id (default :data:`STRICT_CONFIDENCE`: ``off`` 0.12, ``start`` 0.1,
+    ``stop`` 0.01, ``show_mode`` 0.25);
     ``min_margin`` is the least phone-loop margin (:data:`MIN_MARGIN`).
     ``model_dir``/``dictionary`` override the bundled acoustic model folder and dictionary.
     """
