@@ -35,7 +35,7 @@ needs_espeak = pytest.mark.skipif(ESPEAK is None, reason="espeak-ng is not on PA
 TEST_VOICES = vc.HELD_OUT_VOICES[::3]
 TEST_SENTENCES = vc.NEAR_MISSES[::2] + vc.EVERYDAY[::6] + vc.GENERATED[::40]
 #: Share of the test's command utterances that must be recognised.
-MIN_RECOGNISED = 0.4
+MIN_RECOGNISED = 0.6
 
 
 # ----------------------------------------------------------------------------------------------------------
