@@ -35,7 +35,7 @@ needs_espeak = pytest.mark.skipif(ESPEAK is None, reason="espeak-ng is not on PA
 TEST_VOICES = vc.HELD_OUT_VOICES[::3]
 TEST_SENTENCES = vc.NEAR_MISSES[::2] + vc.EVERYDAY[::6] + vc.GENERATED[::40]
 #: Share of the test's command utterances that must be recognised.
-MIN_RECOGNISED = 0.4
+MIN_RECOGNISED = 0.6
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -221,6 +221,40 @@ def test_recognizer_silence_and_noise(recognizer: voice.Recognizer) -> None:
     assert recognizer.recognize((rng.standard_normal(16000) * 3000).astype(np.int16)).command is None
     with pytest.raises(ValueError, match="mono"):
         recognizer.recognize(np.zeros((100, 2), dtype=np.int16))
+
+
+def test_comfort_noise_fills_digital_silence_only() -> None:
+    from kinemimic.voice.recognizer import _comfort_noise
+
+    rng = np.random.default_rng(1)
+    speech = (rng.standard_normal(8000) * 3000).astype(np.int16)
+    x = np.concatenate([np.zeros(4000, np.int16), speech, np.zeros(4000, np.int16)])
+    y = _comfort_noise(x)
+    assert y.dtype == np.int16 and y.shape == x.shape
+    assert np.array_equal(y, _comfort_noise(x))  # deterministic: the same utterance decodes the same way
+    quiet = y[:4000].astype(np.float64)
+    level = 20 * np.log10(np.sqrt(np.mean(quiet**2)) / 3000.0)
+    assert -53.0 < level < -47.0  # the silence is now a quiet room's, 50 dB below the speech
+    diff = (y[4000:12000].astype(np.float64) - speech) / 3000.0
+    assert np.sqrt(np.mean(diff**2)) < 0.01  # the speech itself is left alone
+    assert np.array_equal(_comfort_noise(np.zeros(50, np.int16)), np.zeros(50, np.int16))
+
+
+def test_thresholds_order_by_danger(recognizer: voice.Recognizer) -> None:
+    # stopping is the safe direction; "off" and "start" (the robot moves) the dangerous ones; show mode is what a
+    # noisy "turn off" resembles
+    t = recognizer.threshold
+    assert t("stop") <= t("mirror_mode") == recognizer.min_confidence < t("start") <= t("off") < t("show_mode")
+    assert voice.Recognizer(strict={}).threshold("off") == voice.recognizer.MIN_CONFIDENCE
+
+
+@needs_espeak
+def test_off_must_beat_every_other_command(monkeypatch: pytest.MonkeyPatch, recognizer: voice.Recognizer) -> None:
+    x = vc.synthesize("turn off", "en-us", 150)  # a tuning voice
+    assert recognizer.recognize(x).command == "off"
+    monkeypatch.setattr(voice.recognizer, "RIVAL_MARGIN", {"off": 1e9})
+    r = voice.Recognizer().recognize(x)
+    assert r.command is None and r.text == "turn off" and r.reason.startswith("rival margin")
 
 
 def test_missing_pocketsphinx_is_missing_extra(monkeypatch: pytest.MonkeyPatch) -> None:

@@ -61,13 +61,17 @@ COMMAND_IDS: tuple[str, ...] = ("stop", "start", "switch_operator", "off", "show
 CONFIRM = "confirm"
 
 #: Default minimum confidence for a command, and the per-command ones that replace it: stricter for the dangerous
-#: ``off``, looser for ``stop`` (stopping is the safe direction; on the tuning set it triggered on nothing).
-MIN_CONFIDENCE = 0.07
-STRICT_CONFIDENCE: dict[str, float] = {"off": 0.12, "stop": 0.02}
+#: ``off`` and for ``start``, which sets the robot moving (sentences forced onto "robot begin" reach 0.04),
+#: looser for ``stop`` (stopping is the safe direction), stricter for ``show_mode``: a Caribbean voice's
+#: "turn off" in noise is heard as show mode, at a confidence up to 0.17 on the tuning set, where a real show
+#: mode is mostly far above (126 of 134 at 0.2).
+MIN_CONFIDENCE = 0.02
+STRICT_CONFIDENCE: dict[str, float] = {"off": 0.12, "start": 0.1, "stop": 0.01, "show_mode": 0.25}
 
 # Prior weight of the command alternative against the garbage loop (written in decimal: the JSGF parser
-# does not read exponents). Tuned on synthetic speech: lower loses commands in noise to the garbage loop.
-_COMMAND_WEIGHT = "100000000000000000000.0"
+# does not read exponents). Tuned on synthetic speech: lower loses commands in noise to the garbage loop; 1e24 and
+# more let a "turn off" through as show mode on the tuning voices.
+_COMMAND_WEIGHT = "10000000000000000000000.0"
 # Prior weight of the single-word alternative (the same scale).
 _WORD_WEIGHT = "10000000000000000.0"
 # Loud frames (see _loud_frames) a hypothesis may leave to silence/noise fillers before it is rejected.
@@ -111,7 +115,14 @@ NEAR_COMMAND_WORDS: frozenset[str] = frozenset(
 )
 # Minimum phone-loop margin (see Recognizer.recognize): the command path's acoustic score per frame minus that
 # of a free phone loop on the same audio, natural log units per 10 ms frame.
-MIN_MARGIN = -60.0
+MIN_MARGIN = -70.0
+# Commands that must also win against every other command by this rival margin (see Recognizer.recognize):
+# the command's path score decoded alone minus the best other command's, per 10 ms frame of the utterance (log
+# base of the decoder). Only for the dangerous ``off``: on the tuning voices every accepted "turn off" won by 8.4
+# or more.
+RIVAL_MARGIN: dict[str, float] = {"off": 4.0}
+# Level of the comfort noise added before decoding, in dB below the loudest 10 ms frame (see _comfort_noise).
+_FLOOR_DB = -50.0
 
 _ID_RE = re.compile(r"^[a-z][a-z0-9_]*$")
 _WORD_RE = re.compile(r"^[a-z']+$")
@@ -231,12 +242,31 @@ def _loud_frames(samples: np.ndarray) -> np.ndarray:
     return energy > threshold
 
 
+def _comfort_noise(samples: np.ndarray) -> np.ndarray:
+    """``samples`` plus white noise 50 dB below the loudest frame (fixed seed: the same input, the same output).
+
+    A synthetic or digitally gated utterance has exact zeros between and around the words; pocketsphinx's batch
+    cepstral mean then comes from frames far quieter than any room, and the speech frames look too loud to the
+    model. A microphone never delivers zeros; the floor puts the silence where a quiet room's would be and is
+    far below the noise of any real recording, which it leaves unchanged in practice.
+    """
+    hop = SAMPLE_RATE // FRAME_RATE
+    n = len(samples) // hop
+    if n == 0:
+        return samples
+    xf = samples.astype(np.float64)
+    peak = float(np.sqrt(np.mean(xf[: n * hop].reshape(n, hop) ** 2, axis=1)).max())
+    noise = np.random.default_rng(0).standard_normal(len(xf)) * peak * 10.0 ** (_FLOOR_DB / 20.0)
+    return np.clip(np.round(xf + noise), -32768, 32767).astype(np.int16)
+
+
 class Recognizer:
     """Command recognition on one utterance with pocketsphinx's bundled en-us model.
 
     ``phrases``: command id -> phrase(s) (default :data:`DEFAULT_PHRASES`); every word must be in the
     pronunciation dictionary (ConfigError otherwise). ``min_confidence`` applies to all commands,
-    ``strict`` replaces it per command id (default :data:`STRICT_CONFIDENCE`: ``off`` 0.12, ``stop`` 0.02);
+    ``strict`` replaces it per command id (default :data:`STRICT_CONFIDENCE`: ``off`` 0.12, ``start`` 0.1,
+    ``stop`` 0.01, ``show_mode`` 0.25);
     ``min_margin`` is the least phone-loop margin (:data:`MIN_MARGIN`).
     ``model_dir``/``dictionary`` override the bundled acoustic model folder and dictionary.
     """
@@ -285,6 +315,13 @@ class Recognizer:
             self._decoder.add_allphone_file("phones", str(model_root / "en-us-phone.lm.bin"))
         except (RuntimeError, ValueError) as exc:
             raise ConfigError(f"voice: cannot load the phone loop: {exc}") from exc
+        # Per command that needs a rival margin: a grammar of its phrases alone and one of all the other phrases.
+        self._rival = {c: m for c, m in RIVAL_MARGIN.items() if c in self.phrases and len(self.phrases) > 1}
+        for cid in self._rival:
+            others = [p for c, ps_ in self.phrases.items() if c != cid for p in ps_]
+            for name, alts in ((f"only_{cid}", self.phrases[cid]), (f"rival_{cid}", others)):
+                grammar = f"#JSGF V1.0;\ngrammar {name};\npublic <utterance> = {' | '.join(alts)};\n"
+                self._decoder.add_jsgf_string(name, grammar)
         self._decoder.activate_search("commands")
         self._by_text = {p: cid for cid, ps_ in self.phrases.items() for p in ps_}
         self._log_base = math.log(float(self._decoder.config["logbase"]))
@@ -303,6 +340,7 @@ class Recognizer:
         if len(x) < SAMPLE_RATE // 10 or not np.any(x):
             return Recognition(None, 0.0, "", "no speech")
         loud = _loud_frames(x)
+        x = _comfort_noise(x)
         with self._lock:
             hyp, segs = self._decode("commands", x)
         if hyp is None:
@@ -339,6 +377,16 @@ class Recognizer:
             return replace(rec, command=None, reason=f"confidence below {self.threshold(cid):.2f}")
         if margin < self.min_margin:
             return replace(rec, command=None, reason=f"phone-loop margin {margin:.1f} below {self.min_margin:g}")
+        if cid in self._rival:
+            # The command decoded alone against the best of all the other commands: a "turn off" that is really
+            # there beats "stop" clearly; a bare "stop" forced onto "turn off" does not.
+            with self._lock:
+                own, _ = self._decode(f"only_{cid}", x)
+                other, _ = self._decode(f"rival_{cid}", x)
+            if own is None or other is not None:
+                rival = -math.inf if own is None else (self._score(own) - self._score(other)) / max(len(loud), 1)
+                if rival < self._rival[cid]:
+                    return replace(rec, command=None, reason=f"rival margin {rival:.1f} below {self._rival[cid]:g}")
         return rec
 
     def _decode(self, search: str, x: np.ndarray) -> tuple[object, list]:
@@ -349,6 +397,10 @@ class Recognizer:
         d.end_utt()
         hyp = d.hyp()
         return hyp, (list(d.seg()) if hyp is not None else [])
+
+    def _score(self, hyp) -> float:
+        """A hypothesis' path score (acoustic and grammar, log base of the decoder)."""
+        return math.log(max(hyp.score, 1e-300)) / self._log_base
 
     def _ascore(self, seg) -> float:
         """A segment's acoustic log score (log base of the decoder)."""
