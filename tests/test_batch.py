@@ -141,6 +141,12 @@ def _batch(*args: str, timeout: float = 300.0) -> subprocess.CompletedProcess:
     )
 
 
+def _interruptible() -> None:
+    """In the child, before it starts: SIGINT does what Ctrl-C does (a shell starts background jobs with
+    SIGINT ignored, and a child would inherit that and never see the interrupt)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _start_batch(*args: str) -> subprocess.Popen:
     return subprocess.Popen(
         [sys.executable, "-m", "kinemimic.cli", "batch", *args],
@@ -148,6 +154,7 @@ def _start_batch(*args: str) -> subprocess.Popen:
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
+        preexec_fn=_interruptible,
     )
 
 

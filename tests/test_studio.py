@@ -230,7 +230,9 @@ def test_command_prints_its_url_and_stops_on_ctrl_c(tmp_path: Path) -> None:
 
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     cmd = [sys.executable, "-m", "kinemimic.cli", "studio", "--port", "0", "--library", str(tmp_path / "lib")]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    # SIGINT as Ctrl-C sends it, even when these tests run as a background job (which starts with it ignored)
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))  # fmt: skip
     try:
         line = ""
         t_end = time.monotonic() + 120
