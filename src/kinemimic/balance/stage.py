@@ -111,8 +111,8 @@ class Balancer:
         """Per leg (2, 3) m, in the rest pose: from the ankle pitch anchor to the nearest point of the ankle
         roll axis on the pitch axis (the ankle's centre, fixed in the foot). The balance stage places and
         levels the feet by these points: a robot whose ankle axes do not cross at the pitch anchor (the OP3's
-        are 19 mm apart along the pitch axis) would otherwise hold a swing foot a few mm into the floor once
-        its ankles roll."""
+        cross 19 mm from it along the pitch axis) would otherwise hold a swing foot a few mm into the floor
+        once its ankles roll."""
         robot = self.robot
         d = robot.kinematics(np.zeros(robot.n))
         out = np.zeros((2, 3))
