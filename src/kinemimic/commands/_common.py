@@ -7,6 +7,7 @@ import json
 import sys
 from typing import Any
 
+from kinemimic.filters import FILTER_CHOICES
 from kinemimic.motion import MODES
 from kinemimic.pipeline import PipelineSettings, settings_from_options
 from kinemimic.robot.model import RobotModel
@@ -48,6 +49,17 @@ def add_pipeline(p: argparse.ArgumentParser) -> None:
         help="moving-average window of the trunk, in samples of a 30 Hz sensor (default 30: 1 s)",
     )
     p.add_argument("--calibration", metavar="FILE", help="calibration offsets (TOML) added to the angles")
+
+
+def add_filter(p: argparse.ArgumentParser) -> None:
+    """``--filter`` of the offline commands (a whole recording): the smoother, by default chosen by the source."""
+    p.add_argument(
+        "--filter",
+        default="auto",
+        choices=FILTER_CHOICES,
+        help="smoother: auto (the default: by the source, little for motion capture, the paper's average for "
+        "sensors), paper (6-sample moving average), one_euro (low lag) or zero_phase (forward-backward, no lag)",
+    )
 
 
 def pipeline_settings(args: argparse.Namespace) -> PipelineSettings:

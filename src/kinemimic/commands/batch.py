@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from kinemimic.commands._common import add_pipeline, emit_json
+from kinemimic.commands._common import add_filter, add_pipeline, emit_json
 from kinemimic.errors import ConfigError
 from kinemimic.motion import MODES
 
@@ -30,13 +30,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--chunk", type=int, help="jobs per Dask task (default: 1, more beyond 20 000 jobs)")
     p.add_argument("--mjcf", metavar="PATH", help="the robot's MJCF (with a single --robot)")
     p.add_argument("--json", action="store_true", help="print a JSON summary on stdout")
-    p.add_argument(
-        "--filter",
-        default="auto",
-        choices=("auto", "paper", "one_euro", "zero_phase"),
-        help="smoother: auto (the default: by the source, little for motion capture, the paper's average for "
-        "sensors), paper (6-sample moving average), one_euro (low lag) or zero_phase (forward-backward, no lag)",
-    )
+    add_filter(p)
     add_pipeline(p)
     # --mode here also takes "both"
     for a in p._actions:

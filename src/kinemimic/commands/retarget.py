@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from kinemimic.commands._common import add_pipeline, add_robot, emit_json, load_robot, pipeline_settings
+from kinemimic.commands._common import add_filter, add_pipeline, add_robot, emit_json, load_robot, pipeline_settings
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
@@ -34,13 +34,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument(
         "--body", metavar="ID|INDEX", help="which body of a multi-body recording (NTU RGB+D; default: operator rule)"
     )
-    p.add_argument(
-        "--filter",
-        default="auto",
-        choices=("auto", "paper", "one_euro", "zero_phase"),
-        help="smoother: auto (the default: by the source, little for motion capture, the paper's average for "
-        "sensors), paper (6-sample moving average), one_euro (low lag) or zero_phase (forward-backward, no lag)",
-    )
+    add_filter(p)
     add_robot(p)
     add_pipeline(p)
     p.set_defaults(func=run)
