@@ -117,10 +117,9 @@ def run(args: argparse.Namespace) -> int:
         raise InputFormatError(args.motion, None, f"holds joints of robot {motion.robot!r}, not of {robot.name!r}")
     if not (np.isfinite(args.window) and args.window > 0):
         raise ConfigError(f"--window {args.window}: must be > 0 s")
-    steps = list(args.ops)
-    # a --blend belongs to the --concat right before it
+    # a --blend belongs to the --concat or --delete right before it
     plan: list[tuple[str, Any]] = []
-    for k, (op, val) in enumerate(steps):
+    for op, val in args.ops:
         if op == "blend":
             if not plan or plan[-1][0] not in ("concat", "delete") or plan[-1][1][1] is not None:
                 raise ConfigError("--blend must follow a --concat or a --delete")
@@ -129,7 +128,6 @@ def run(args: argparse.Namespace) -> int:
             plan.append((op, (val, None)))
         else:
             plan.append((op, val))
-        del k
     if not plan:
         raise ConfigError("no operation given: use --trim, --speed, --mirror, --concat, --delete or --keyframe")
     notes: list[str] = []
