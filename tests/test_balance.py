@@ -598,3 +598,34 @@ def test_a_straight_leg_swung_forward_is_handed_over_without_a_fall(shared: Path
     assert (now.balance.support != 0).mean() > 0.05  # it still stands on one leg (a tenth of the time)
     rep = simulate_motion(now.motion, ROBOT, seed=1)
     assert not rep.fell, rep.summary()
+
+
+def test_a_com_within_the_band_leaves_the_legs_as_imitated_and_the_robot_stands(shared: Path) -> None:
+    """MSRC-12 P2_1_1A: the operator stands with the weight a little to one side. Centred exactly
+    (``center_band_m`` 0) the leg lengths tilt the body to put the COM over the feet's middle, a few mm of
+    length that a near-straight leg pays for with a 20–30° knee bend; within the band the legs keep the
+    imitated shape, the COM stays within the band of the middle and the robot stands in physics."""
+    from kinemimic.sources import load
+
+    seq = load(shared / "data" / "msrc12" / "P2_1_1A_p12.csv").only_tracked()
+    legs = [f"{s}_{seg}" for s in "lr" for seg in ("thigh", "shank")]
+    runs = {}
+    for band in (0.0, 0.01):
+        res = Pipeline(ROBOT, _settings(True, model=ComModel(center_band_m=band))).run(seq)
+        err = fidelity(ROBOT, res.positions_used, res.motion.q).errors_deg
+        runs[band] = (res, float(np.mean([err[k].mean() for k in legs])))
+    (tight, e_tight), (wide, e_wide) = runs[0.0], runs[0.01]
+    assert e_tight - e_wide > 2.0  # the centring's cost in the legs, gone
+    assert np.mean(wide.balance.shortened_m > 0.001) < 0.5 * np.mean(tight.balance.shortened_m > 0.001)
+    # the COM over the feet's segment, within the band of its middle (double support, no correction)
+    q = wide.motion.q
+    pick = (wide.balance.support == 0) & (wide.balance.stability != CORRECTED)
+    assert pick.mean() > 0.9
+    li, ri = ROBOT.roles["l_ankle_pitch"], ROBOT.roles["r_ankle_pitch"]
+    com, anc = ROBOT.com_and_anchors(q[pick][::5], np.array([li, ri]))
+    line = anc[:, 1] - anc[:, 0]
+    lam = dot(com - anc[:, 0], line) / dot(line, line)
+    off_m = (lam - 0.5) * np.linalg.norm(line, axis=1)
+    assert np.percentile(np.abs(off_m), 95) < 0.01 + 0.003
+    assert np.all((lam > 0.2) & (lam < 0.8))
+    assert not simulate_motion(wide.motion, ROBOT, seed=0).fell

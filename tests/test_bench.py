@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from kinemimic.bench import LIMB_GROUPS, StructuralFloor, numpy_floor_args, numpy_floor_frame
-from kinemimic.bench.metrics import fidelity
+from kinemimic.bench.metrics import fidelity, joint_groups
 from kinemimic.cli import main
 from kinemimic.retarget import Retargeter
 from kinemimic.robot import RobotModel
@@ -54,6 +54,16 @@ def test_quick_bench_json_has_every_key_finite_and_positive(shared: Path, capsys
                 assert math.isfinite(v) and v >= 0, (name, who, g)
         for g in r["goals"].values():
             assert isinstance(g["met"], bool)
+        # the baseline as servos bound to the profile's joint speeds follow it: never faster than they can move,
+        # where the baseline's own frames are (its velocity limit bounds each iteration, not each frame)
+        robot = RobotModel.load(name)
+        d = r["delivered"]
+        v_arms = float(np.rad2deg(robot.max_velocity_rad_s[joint_groups(robot)["arms"]].max()))
+        assert d["baseline_servo"]["smoothness"]["arms"]["max_speed_deg_s"] <= v_arms + 0.5
+        assert d["baseline"]["smoothness"]["arms"]["max_speed_deg_s"] > v_arms
+        for key in ("fidelity_vs_baseline", "fidelity_vs_baseline_servo", "acc_arms_vs_baseline", "lag_arms_ms"):
+            g = d["goals"][key]
+            assert isinstance(g["met"], bool) and math.isfinite(g["value"]), (name, key, g)
     # the live loop ran on the real clock: at 50 Hz for 2 s (then its ramp to the safe pose)
     loop = result["loop"]
     assert loop["ticks"] >= 90 and 0 <= loop["missed_ticks"] < loop["ticks"]

@@ -411,7 +411,15 @@ def _swing_height(c, wl, wr, p, st, scr):
     a_l0 = v3(ank[0])
     a_r0 = v3(ank[1])
     if p.model.center_com:
-        v0 = unit(sub(c, scale(add(a_l0, a_r0), 0.5)))
+        # the COM's place across the feet: within the band it is left where it is, V then square to the
+        # segment and the feet level without a leg changing its length; the band closes while a lift is
+        # held for single support and over the handover, so the weight leaves from the middle
+        mid = scale(add(a_l0, a_r0), 0.5)
+        across = unit(sub(a_l0, a_r0))
+        off = dot(sub(c, mid), across)
+        held = min(st.pending / max(p.single.debounce, 1e-6), 1.0)
+        band = p.model.center_band * max(1.0 - max(wl, wr), 0.0) * (1.0 - held)
+        v0 = unit(sub(c, axpy(mid, min(max(off, -band), band), across)))
     else:
         v0 = (0.0, 0.0, 1.0)
     lift_l = dot(sub(a_l0, a_r0), v0)

@@ -31,11 +31,13 @@ __all__ = [
 
 
 class ModelParams(NamedTuple):
-    """The paper's model: the COM ball's radius (m), whether the COM is centred over the feet, the inset (m)
-    of a corrected pose, the soles' half length and half width (m)."""
+    """The paper's model: the COM ball's radius (m), whether the COM is centred over the feet, the band (m)
+    either side of the feet's middle left alone, the inset (m) of a corrected pose, the soles' half length and
+    half width (m)."""
 
     ball_radius: float
     center_com: bool
+    center_band: float
     inset: float
     sole_hl: float
     sole_hw: float
@@ -202,7 +204,7 @@ def balance_params(
     max_flex = float(rad(sg.max_flex_deg))
     return BalanceParams(
         leg=leg,
-        model=ModelParams(float(ball_radius_m), bool(m.center_com), float(m.inset_m), float(sole_half_length_m),
+        model=ModelParams(float(ball_radius_m), bool(m.center_com), float(m.center_band_m), float(m.inset_m), float(sole_half_length_m),
                           float(sole_half_width_m)),  # fmt: skip
         single=SingleParams(
             on=float(sg.on_m),

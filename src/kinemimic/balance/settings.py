@@ -30,11 +30,14 @@ class ComModel:
     ``ball_radius_m``: the COM taken as a ball of this radius (§5.1); None derives it from the robot's backlash
     and COM height. ``center_com``: in double support keep the COM over the middle of the feet with the leg
     lengths, rather than anywhere over the segment between them (False: the paper's model, with Fig. 7's
-    correction). ``inset_m``: how far inside the segment a corrected pose puts the COM.
+    correction). ``center_band_m``: in double support the COM may lie this far either side of the feet's
+    middle, along the segment between them, before the leg lengths centre it (0: always centred); the band
+    closes while a lift is held for single support and over the handover. ``inset_m``: how far inside the segment a corrected pose puts the COM.
     """
 
     ball_radius_m: float | None = None
     center_com: bool = True
+    center_band_m: float = 0.01
     inset_m: float = 0.012
 
 

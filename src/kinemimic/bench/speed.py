@@ -553,10 +553,15 @@ def delivered_motion(
     stream_rate_hz: float = 50.0,
 ) -> dict[str, Any]:
     """What reaches the robot, on the same frames: kinemimic's every stage with balance on
-    (``Pipeline(robot).run(seq).motion.q``, the smoother ``filter``) and the baseline's angles ``baseline_q``
-    per recording, each measured by :func:`kinemimic.bench.metrics.delivered` (fidelity, smoothness, lag; the
-    live filters' delay on a 1 Hz sinusoid at ``stream_rate_hz``, offline ones at the recordings' rate)."""
+    (``Pipeline(robot).run(seq).motion.q``, the smoother ``filter``), the baseline's angles ``baseline_q``
+    per recording, and ``baseline_servo``: those angles as servos bound to the profile's joint speeds follow
+    them (each joint at most its ``max_velocity`` toward the frame's target; the baseline's own velocity limit
+    bounds each of its iterations, not the frame). Each is measured by
+    :func:`kinemimic.bench.metrics.delivered` (fidelity, smoothness, lag; the live filters' delay on a 1 Hz
+    sinusoid at ``stream_rate_hz``, offline ones at the recordings' rate); ``goals`` compares kinemimic's
+    with the baseline's (:func:`delivered_goals`)."""
     from kinemimic.bench.metrics import delivered, filter_delay_ms
+    from kinemimic.filters import VelocityLimit
     from kinemimic.pipeline import Pipeline, PipelineSettings
 
     s = PipelineSettings()
@@ -565,13 +570,53 @@ def delivered_motion(
     rate = stream_rate_hz if filter != "zero_phase" else float(np.median([seq.fps for _, seq in seqs]))
     kin = [(np.asarray(seq.positions), pipe.run(seq).motion.q, np.asarray(seq.t)) for _, seq in seqs]
     base = [(np.asarray(seq.positions), q, np.asarray(seq.t)) for (_, seq), q in zip(seqs, baseline_q, strict=True)]
+    servo = []
+    for p, q, t in base:
+        vl = VelocityLimit(robot.max_velocity_rad_s)
+        vl.reset(q[0], float(t[0]))
+        servo.append((p, vl.run(q, t)[0], t))
     out = {
         "filter": filter,
         "kinemimic": delivered(robot, kin, sinusoid_ms=filter_delay_ms(robot, s.filters, rate)),
         "baseline": delivered(robot, base),
+        "baseline_servo": delivered(robot, servo),
     }
     out["kinemimic"]["sinusoid_rate_hz"] = rate
+    out["goals"] = delivered_goals(out, offline=filter == "zero_phase")
     return out
+
+
+#: the delivered motion's targets: RMS joint acceleration at most this fraction of the baseline's; lag at
+#: most these (ms) live, and none offline beyond a frame's rounding
+GOAL_ACC_RATIO = 0.5
+GOAL_LAG_LIVE_MS = {"arms": 50.0, "legs": 150.0}
+GOAL_LAG_OFFLINE_MS = 5.0
+
+
+def delivered_goals(d: dict[str, Any], offline: bool) -> dict[str, dict[str, Any]]:
+    """The delivered motion's targets for one robot's :func:`delivered_motion` result ``d``: limb fidelity at
+    least the baseline's (and the servo-bound baseline's), RMS acceleration of arms and legs at most
+    :data:`GOAL_ACC_RATIO` of the baseline's, the lag behind the operator (cross-correlation) within
+    :data:`GOAL_LAG_LIVE_MS` live or :data:`GOAL_LAG_OFFLINE_MS` for an ``offline`` smoother. Each: value,
+    goal, met."""
+    k, b, bs = d["kinemimic"], d["baseline"], d["baseline_servo"]
+    kf = k["fidelity_deg"]["limb_mean"]
+    out: dict[str, tuple[Any, str, bool]] = {
+        "fidelity_vs_baseline": (round(kf - b["fidelity_deg"]["limb_mean"], 2), "<= 0",
+                                 kf <= b["fidelity_deg"]["limb_mean"]),
+        "fidelity_vs_baseline_servo": (round(kf - bs["fidelity_deg"]["limb_mean"], 2), "<= 0",
+                                       kf <= bs["fidelity_deg"]["limb_mean"]),
+    }  # fmt: skip
+    for g in ("arms", "legs"):
+        ka, ba = k["smoothness"].get(g), b["smoothness"].get(g)
+        if ka and ba and ba["acc_rms_deg_s2"] > 0:
+            r = ka["acc_rms_deg_s2"] / ba["acc_rms_deg_s2"]
+            out[f"acc_{g}_vs_baseline"] = (round(r, 3), f"<= {GOAL_ACC_RATIO:g}", r <= GOAL_ACC_RATIO)
+        lag = k["lag_ms"].get(g, {}).get("xcorr")
+        if lag is not None:
+            lim = GOAL_LAG_OFFLINE_MS if offline else GOAL_LAG_LIVE_MS[g]
+            out[f"lag_{g}_ms"] = (lag, f"<= {lim:g}", lag <= lim)
+    return {key: {"value": v, "goal": g_, "met": bool(m)} for key, (v, g_, m) in out.items()}
 
 
 def goals(r: dict[str, Any]) -> dict[str, dict[str, Any]]:
@@ -716,15 +761,18 @@ def format_table(result: dict[str, Any]) -> str:
         d = r.get("delivered")
         if not d:
             continue
-        k, b = d["kinemimic"], d["baseline"]
+        k, b, bv = d["kinemimic"], d["baseline"], d["baseline_servo"]
         lines.append(
-            f"  {name} ({d['filter']}): fidelity {k['fidelity_deg']['mean']} / {b['fidelity_deg']['mean']} deg"
+            f"  {name} ({d['filter']}): limb fidelity {k['fidelity_deg']['limb_mean']} / "
+            f"{b['fidelity_deg']['limb_mean']} deg (baseline at the servos' speed: {bv['fidelity_deg']['limb_mean']})"
         )
         for g in ("arms", "legs"):
             ks, bs = k["smoothness"].get(g), b["smoothness"].get(g)
             if ks and bs:
                 lines.append(f"    {g}: acc RMS {ks['acc_rms_deg_s2']} / {bs['acc_rms_deg_s2']} deg/s^2, "
                              f"lag {k['lag_ms'][g]['xcorr']} / {b['lag_ms'][g]['xcorr']} ms")  # fmt: skip
+        for key, gl in d["goals"].items():
+            lines.append(f"    {key} ({gl['goal']}): {gl['value']} {'met' if gl['met'] else 'NOT met'}")
     lines.append("goals")
     for key in robots[0]["goals"]:
         cells = []
