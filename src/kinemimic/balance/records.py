@@ -204,8 +204,8 @@ def balance_params(
     max_flex = float(rad(sg.max_flex_deg))
     return BalanceParams(
         leg=leg,
-        model=ModelParams(float(ball_radius_m), bool(m.center_com), float(m.center_band_m), float(m.inset_m), float(sole_half_length_m),
-                          float(sole_half_width_m)),  # fmt: skip
+        model=ModelParams(float(ball_radius_m), bool(m.center_com), float(m.center_band_m), float(m.inset_m),
+                          float(sole_half_length_m), float(sole_half_width_m)),  # fmt: skip
         single=SingleParams(
             on=float(sg.on_m),
             off=float(sg.off_m),

@@ -32,7 +32,8 @@ class ComModel:
     lengths, rather than anywhere over the segment between them (False: the paper's model, with Fig. 7's
     correction). ``center_band_m``: in double support the COM may lie this far either side of the feet's
     middle, along the segment between them, before the leg lengths centre it (0: always centred); the band
-    closes while a lift is held for single support and over the handover. ``inset_m``: how far inside the segment a corrected pose puts the COM.
+    closes while a lift is held for single support and over the handover. ``inset_m``: how far inside the
+    segment a corrected pose puts the COM.
     """
 
     ball_radius_m: float | None = None
