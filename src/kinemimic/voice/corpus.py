@@ -53,7 +53,7 @@ RATES: tuple[int, ...] = (110, 130, 150, 170, 180)
 NOISES: tuple[str, ...] = ("clean", "pink20", "white20", "brown10")
 
 #: Sentences that use the command words (stop, start, show, mirror, switch, operator, turn, off, follow, confirm,
-#: robot, mode) in other senses.
+#: robot, mode, face, deactivate, audience, power) in other senses.
 NEAR_MISSES: tuple[str, ...] = (
     "stop by the store on your way home",
     "the bus stop is around the corner",
@@ -120,6 +120,18 @@ NEAR_MISSES: tuple[str, ...] = (
     "put the phone in silent mode",
     "the camera has a night mode",
     "show mode is not what i meant",
+    "we met face to face for the first time",
+    "let us have a face to face meeting on monday",
+    "they sat face to face at the small table",
+    "wash your face before you go to bed",
+    "please deactivate the alarm before you come in",
+    "i had to deactivate my old account",
+    "the robot will deactivate itself at night",
+    "the alarm was deactivated this morning",
+    "the audience clapped for a long time",
+    "a large audience came to the show",
+    "the audience mode on this speaker is too loud",
+    "power down the laptop before you leave",
 )
 
 #: Ordinary sentences and questions.
