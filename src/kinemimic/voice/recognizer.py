@@ -51,9 +51,9 @@ DEFAULT_PHRASES: dict[str, tuple[str, ...]] = {
     "stop": ("stop", "robot stop"),
     "start": ("robot begin",),
     "switch_operator": ("switch operator",),
-    "off": ("turn off",),
-    "show_mode": ("show mode",),
-    "mirror_mode": ("mirror mode",),
+    "off": ("robot deactivate",),
+    "show_mode": ("show mode", "audience mode"),
+    "mirror_mode": ("face to face",),
     "confirm": ("confirm",),
 }
 #: Command ids the runtime acts on (everything but the confirmation phrase).
