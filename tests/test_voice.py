@@ -188,7 +188,10 @@ def test_resample_linear_fallback_keeps_length(monkeypatch: pytest.MonkeyPatch) 
 def test_grammar_has_commands_and_garbage_loop() -> None:
     g = voice.build_jsgf(voice.DEFAULT_PHRASES)
     assert g.startswith("#JSGF V1.0;")
-    assert "<command> = stop | robot stop | robot begin | switch operator | turn off | show mode | mirror mode" in g
+    assert (
+        "<command> = stop | robot stop | robot begin | switch operator | robot deactivate | show mode | audience mode"
+        " | face to face | confirm;" in g
+    )
     assert "<garbage>+" in g and "public <utterance>" in g
     words = g.split("<word> = ")[1].split(";")[0].split(" | ")
     assert "yes" in words and "stop" not in words  # a single common word is an alternative, never a command
@@ -241,8 +244,8 @@ def test_comfort_noise_fills_digital_silence_only() -> None:
 
 
 def test_thresholds_order_by_danger(recognizer: voice.Recognizer) -> None:
-    # stopping is the safe direction; "off" and "start" (the robot moves) the dangerous ones; show mode is what a
-    # noisy "turn off" resembles
+    # stopping is the safe direction; "off" and "start" (the robot moves) the dangerous ones; "show off" and
+    # sentences forced onto show mode come close to it
     t = recognizer.threshold
     assert t("stop") <= t("mirror_mode") == recognizer.min_confidence < t("start") <= t("off") < t("show_mode")
     assert voice.Recognizer(strict={}).threshold("off") == voice.recognizer.MIN_CONFIDENCE
@@ -250,11 +253,11 @@ def test_thresholds_order_by_danger(recognizer: voice.Recognizer) -> None:
 
 @needs_espeak
 def test_off_must_beat_every_other_command(monkeypatch: pytest.MonkeyPatch, recognizer: voice.Recognizer) -> None:
-    x = vc.synthesize("turn off", "en-us", 150)  # a tuning voice
+    x = vc.synthesize("robot deactivate", "en-us", 150)  # a tuning voice
     assert recognizer.recognize(x).command == "off"
     monkeypatch.setattr(voice.recognizer, "RIVAL_MARGIN", {"off": 1e9})
     r = voice.Recognizer().recognize(x)
-    assert r.command is None and r.text == "turn off" and r.reason.startswith("rival margin")
+    assert r.command is None and r.text == "robot deactivate" and r.reason.startswith("rival margin")
 
 
 def test_missing_pocketsphinx_is_missing_extra(monkeypatch: pytest.MonkeyPatch) -> None:
@@ -407,7 +410,7 @@ def test_confusion_matrix_on_held_out_voices(corpus: SpeechCorpus, recognizer: v
 @needs_espeak
 def test_no_trigger_on_synthetic_sentences(corpus: SpeechCorpus, recognizer: voice.Recognizer) -> None:
     assert len(vc.NON_COMMANDS) >= 300 and len(set(vc.NON_COMMANDS)) == len(vc.NON_COMMANDS)
-    words = ("stop", "start", "mirror", "show", "switch")
+    words = ("stop", "start", "mirror", "show", "switch", "face", "deactivate", "audience")
     assert all(any(w in s.split() for s in vc.NEAR_MISSES) for w in words)
     false = []
     for sentence, v, wpm, cond, x in corpus.others:
@@ -464,7 +467,7 @@ def test_listener_thread_pushes_ids(tmp_path: Path, recognizer: voice.Recognizer
             gap(0.8),
             say("stop by the store"),
             gap(0.8),
-            say("turn off"),
+            say("robot deactivate"),
             gap(0.8),
             say("confirm"),
             gap(0.8),

@@ -17,8 +17,9 @@ import time
 from kinemimic.errors import ConfigError
 
 DESCRIPTION = """\
-Offline spoken commands (pocketsphinx, bundled en-us model). Phrases: stop (or robot stop), begin (or robot
-begin), switch operator, turn off (then "confirm" within a few seconds, live), show mode, mirror mode;
+Offline spoken commands (pocketsphinx, bundled en-us model). Phrases: stop (or robot stop), robot begin,
+switch operator, robot deactivate (then "confirm" within a few seconds, live), show mode (or audience mode),
+face to face (mirror mode);
 --list-phrases prints them (--json: {"commands": {id: [phrase, ...]}}); --phrases FILE (JSON: id -> phrase or
 list) replaces them. With WAV files: one utterance per file, the result per file (--json: one object
 {"results": [{"file", "command", "confidence"}]} on stdout). Without files: listen on the microphone.
@@ -51,7 +52,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         type=float,
         default=5.0,
         metavar="SEC",
-        help="live: seconds 'confirm' may follow 'turn off' (default 5)",
+        help="live: seconds 'confirm' may follow 'robot deactivate' (default 5)",
     )
     p.set_defaults(func=run)
 

@@ -62,15 +62,15 @@ CONFIRM = "confirm"
 
 #: Default minimum confidence for a command, and the per-command ones that replace it: stricter for the dangerous
 #: ``off`` and for ``start``, which sets the robot moving (sentences forced onto "robot begin" reach 0.04),
-#: looser for ``stop`` (stopping is the safe direction), stricter for ``show_mode``: a Caribbean voice's
-#: "turn off" in noise is heard as show mode, at a confidence up to 0.17 on the tuning set, where a real show
-#: mode is mostly far above (126 of 134 at 0.2).
+#: looser for ``stop`` (stopping is the safe direction), stricter for ``show_mode``: "show off" and sentences
+#: forced onto "show mode" or "audience mode" reach 0.16 on the tuning voices, where a real show mode is mostly
+#: far above.
 MIN_CONFIDENCE = 0.02
 STRICT_CONFIDENCE: dict[str, float] = {"off": 0.12, "start": 0.1, "stop": 0.01, "show_mode": 0.25}
 
 # Prior weight of the command alternative against the garbage loop (written in decimal: the JSGF parser
 # does not read exponents). Tuned on synthetic speech: lower loses commands in noise to the garbage loop; 1e24 and
-# more let a "turn off" through as show mode on the tuning voices.
+# more let a "turn off" (an earlier phrase for ``off``) through as show mode on the tuning voices.
 _COMMAND_WEIGHT = "10000000000000000000000.0"
 # Prior weight of the single-word alternative (the same scale).
 _WORD_WEIGHT = "10000000000000000.0"
@@ -109,17 +109,19 @@ COMMON_WORDS: tuple[str, ...] = tuple(
     """.split()
 )
 # Left out of the alternatives: the words espeak-ng's commands (tuning voices) were most often taken for, each
-# close in sound to a command ("still", "saw", "slow" to "stop"; "below" to "mirror mode").
+# close in sound to a command ("still", "saw", "slow", "so", "song" to "stop"; "below" to "mirror mode", an
+# earlier phrase). "hello" took 16 of the tuning voices' 288 bare "stop"s; said alone, neither it nor "so" or
+# "song" is heard as stop by the tuning voices.
 NEAR_COMMAND_WORDS: frozenset[str] = frozenset(
-    "below still sleep fall saw full wall little slow tell plan clean blue into where until told".split()
+    "below still sleep fall saw full wall little slow tell plan clean blue into where until told so song hello".split()
 )
 # Minimum phone-loop margin (see Recognizer.recognize): the command path's acoustic score per frame minus that
 # of a free phone loop on the same audio, natural log units per 10 ms frame.
 MIN_MARGIN = -70.0
 # Commands that must also win against every other command by this rival margin (see Recognizer.recognize):
 # the command's path score decoded alone minus the best other command's, per 10 ms frame of the utterance (log
-# base of the decoder). Only for the dangerous ``off``: on the tuning voices every accepted "turn off" won by 8.4
-# or more.
+# base of the decoder). Only for the dangerous ``off``, as a safety net: it kept a bare "stop" forced onto an
+# earlier phrase ("turn off") out; on the tuning voices it rejects nothing but 4 of 144 "robot deactivate".
 RIVAL_MARGIN: dict[str, float] = {"off": 4.0}
 # Level of the comfort noise added before decoding, in dB below the loudest 10 ms frame (see _comfort_noise).
 _FLOOR_DB = -50.0
@@ -378,8 +380,8 @@ class Recognizer:
         if margin < self.min_margin:
             return replace(rec, command=None, reason=f"phone-loop margin {margin:.1f} below {self.min_margin:g}")
         if cid in self._rival:
-            # The command decoded alone against the best of all the other commands: a "turn off" that is really
-            # there beats "stop" clearly; a bare "stop" forced onto "turn off" does not.
+            # The command decoded alone against the best of all the other commands: an ``off`` that is really
+            # there beats "stop" clearly; a bare "stop" forced onto ``off`` does not.
             with self._lock:
                 own, _ = self._decode(f"only_{cid}", x)
                 other, _ = self._decode(f"rival_{cid}", x)
