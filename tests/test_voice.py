@@ -189,7 +189,7 @@ def test_grammar_has_commands_and_garbage_loop() -> None:
     g = voice.build_jsgf(voice.DEFAULT_PHRASES)
     assert g.startswith("#JSGF V1.0;")
     assert (
-        "<command> = stop | robot stop | robot begin | switch operator | robot deactivate | show mode | audience mode"
+        "<command> = stop | robot stop | robot begin | switch operator | robot deactivate | audience mode"
         " | face to face | confirm;" in g
     )
     assert "<garbage>+" in g and "public <utterance>" in g
@@ -244,8 +244,8 @@ def test_comfort_noise_fills_digital_silence_only() -> None:
 
 
 def test_thresholds_order_by_danger(recognizer: voice.Recognizer) -> None:
-    # stopping is the safe direction; "off" and "start" (the robot moves) the dangerous ones; "show off" and
-    # sentences forced onto show mode come close to it
+    # stopping is the safe direction; "off" and "start" (the robot moves) the dangerous ones; sentences forced
+    # onto "audience mode" come close to it
     t = recognizer.threshold
     assert t("stop") <= t("mirror_mode") == recognizer.min_confidence < t("start") <= t("off") < t("show_mode")
     assert voice.Recognizer(strict={}).threshold("off") == voice.recognizer.MIN_CONFIDENCE
@@ -471,7 +471,7 @@ def test_listener_thread_pushes_ids(tmp_path: Path, recognizer: voice.Recognizer
             gap(0.8),
             say("confirm"),
             gap(0.8),
-            say("show mode"),
+            say("audience mode"),
             gap(0.5),
         ]
     )

@@ -18,8 +18,8 @@ from kinemimic.errors import ConfigError
 
 DESCRIPTION = """\
 Offline spoken commands (pocketsphinx, bundled en-us model). Phrases: stop (or robot stop), robot begin,
-switch operator, robot deactivate (then "confirm" within a few seconds, live), show mode (or audience mode),
-face to face (mirror mode);
+switch operator, robot deactivate (then "confirm" within a few seconds, live), audience mode (show mode), face
+to face (mirror mode);
 --list-phrases prints them (--json: {"commands": {id: [phrase, ...]}}); --phrases FILE (JSON: id -> phrase or
 list) replaces them. With WAV files: one utterance per file, the result per file (--json: one object
 {"results": [{"file", "command", "confidence"}]} on stdout). Without files: listen on the microphone.

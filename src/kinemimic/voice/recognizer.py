@@ -52,7 +52,7 @@ DEFAULT_PHRASES: dict[str, tuple[str, ...]] = {
     "start": ("robot begin",),
     "switch_operator": ("switch operator",),
     "off": ("robot deactivate",),
-    "show_mode": ("show mode", "audience mode"),
+    "show_mode": ("audience mode",),
     "mirror_mode": ("face to face",),
     "confirm": ("confirm",),
 }
@@ -62,9 +62,9 @@ CONFIRM = "confirm"
 
 #: Default minimum confidence for a command, and the per-command ones that replace it: stricter for the dangerous
 #: ``off`` and for ``start``, which sets the robot moving (sentences forced onto "robot begin" reach 0.04),
-#: looser for ``stop`` (stopping is the safe direction), stricter for ``show_mode``: "show off" and sentences
-#: forced onto "show mode" or "audience mode" reach 0.16 on the tuning voices, where a real show mode is mostly
-#: far above.
+#: looser for ``stop`` (stopping is the safe direction), stricter for ``show_mode``: sentences forced onto
+#: "audience mode" reach 0.18 on the tuning voices (one 0.46, kept out by the coverage test), where 137 of the
+#: 140 real ones are above 0.25.
 MIN_CONFIDENCE = 0.02
 STRICT_CONFIDENCE: dict[str, float] = {"off": 0.12, "start": 0.1, "stop": 0.01, "show_mode": 0.25}
 
