@@ -610,11 +610,13 @@ def test_a_com_within_the_band_leaves_the_legs_as_imitated_and_the_robot_stands(
     seq = load(shared / "data" / "msrc12" / "P2_1_1A_p12.csv").only_tracked()
     legs = [f"{s}_{seg}" for s in "lr" for seg in ("thigh", "shank")]
     runs = {}
-    for band in (0.0, 0.01):
+    band_m = ComModel().center_band_m
+    assert band_m > 0
+    for band in (0.0, band_m):
         res = Pipeline(ROBOT, _settings(True, model=ComModel(center_band_m=band))).run(seq)
         err = fidelity(ROBOT, res.positions_used, res.motion.q).errors_deg
         runs[band] = (res, float(np.mean([err[k].mean() for k in legs])))
-    (tight, e_tight), (wide, e_wide) = runs[0.0], runs[0.01]
+    (tight, e_tight), (wide, e_wide) = runs[0.0], runs[band_m]
     assert e_tight - e_wide > 2.0  # the centring's cost in the legs, gone
     assert np.mean(wide.balance.shortened_m > 0.001) < 0.5 * np.mean(tight.balance.shortened_m > 0.001)
     # the COM over the feet's segment, within the band of its middle (double support, no correction)
@@ -626,6 +628,6 @@ def test_a_com_within_the_band_leaves_the_legs_as_imitated_and_the_robot_stands(
     line = anc[:, 1] - anc[:, 0]
     lam = dot(com - anc[:, 0], line) / dot(line, line)
     off_m = (lam - 0.5) * np.linalg.norm(line, axis=1)
-    assert np.percentile(np.abs(off_m), 95) < 0.01 + 0.003
+    assert np.percentile(np.abs(off_m), 95) < band_m + 0.003
     assert np.all((lam > 0.2) & (lam < 0.8))
     assert not simulate_motion(wide.motion, ROBOT, seed=0).fell

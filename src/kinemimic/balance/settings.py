@@ -38,7 +38,7 @@ class ComModel:
 
     ball_radius_m: float | None = None
     center_com: bool = True
-    center_band_m: float = 0.01
+    center_band_m: float = 0.005
     inset_m: float = 0.012
 
 
