@@ -778,3 +778,37 @@ def test_parse_source_file_errors_name_the_file(tmp_path: Path) -> None:
 
     with pytest.raises(InputFormatError, match="no such file"):
         parse_source(f"file:{tmp_path / 'missing.csv'}")
+
+
+class RatedPipeline(FakePipeline):
+    """A fake pipeline that assumes it is stepped at ``stream_rate_hz`` and records re-sizings."""
+
+    def __init__(self, clock: FakeClock | None = None) -> None:
+        super().__init__(clock)
+        self.stream_rate_hz = 50.0
+        self.rates: list[float] = []
+
+    def set_step_rate(self, rate_hz: float) -> None:
+        self.rates.append(rate_hz)
+        self.stream_rate_hz = rate_hz
+
+
+@pytest.mark.parametrize(("fps", "mode", "want"), [(6.0, "hold", 6.0), (30.0, "hold", 30.0), (50.0, "hold", None),
+                                                   (6.0, "interpolate", None)])  # fmt: skip
+def test_hold_mode_sizes_the_filters_for_the_frames_own_rate(fps: float, mode: str, want: float | None) -> None:
+    """Stepped once per fresh frame, the pipeline is told the frames' rate once it differs from the one it
+    assumes; frames at the loop's rate, or interpolated to it, change nothing."""
+    clock = FakeClock()
+    pipe = RatedPipeline(clock)
+    sink = ListSink(clock)
+    times = np.arange(0.0, 12.0, 1.0 / fps)
+    settings = RuntimeSettings(skeleton=mode, operator=OperatorSettings(policy="first"))
+    rt = Runtime(pipe, ScriptedSource(frames_at(times), clock), [sink], clock, settings)
+    rt.run(duration_s=12.0)
+    stats = rt.stats()
+    if want is None:
+        assert pipe.rates == [] and stats["step_rate_changes"] == 0
+        assert stats["step_rate_hz"] == 50.0
+    else:
+        assert len(pipe.rates) == 1 and pipe.rates[0] == pytest.approx(want, rel=1e-6)
+        assert stats["step_rate_changes"] == 1 and stats["step_rate_hz"] == pytest.approx(want, abs=0.01)

@@ -165,6 +165,27 @@ class Pipeline:
         self._last: JointCommand | None = None
         self.limit_hits = 0
 
+    def set_step_rate(self, rate_hz: float) -> None:
+        """The rate (Hz) :meth:`step` is called at from now on (a live source slower or faster than the
+        ``stream_rate_hz`` assumed): the moving averages' windows re-sized to span the same time, the newest
+        samples kept (as many as the new windows hold), so the output carries on; the other stages keep their
+        state (they read the frames' own times)."""
+        if not rate_hz > 0 or not np.isfinite(rate_hz):
+            raise ConfigError(f"step rate {rate_hz!r} Hz: must be a positive number")
+        self.stream_rate_hz = float(rate_hz)
+        self._rate_hz = float(rate_hz)
+        old = self._avg
+        new = MovingAverage(window_samples(self.settings.filters, rate_hz, self._leg_mask(), self._trunk_mask()))
+        new.ensure(self.robot.n)
+        W0, W1 = old.buf.shape[0], new.buf.shape[0]
+        m = int(min(old.pos[1], W0, W1))
+        slot = int(old.pos[0])
+        for k in range(1, m + 1):  # the k-th newest sample
+            new.buf[(m - k) % W1] = old.buf[(slot - k) % W0]
+        new.pos[:] = (m % W1, m)
+        self._avg = new
+        self._cfg = None
+
     # ------------------------------------------------------------------------------------------------ core
 
     def _buffers(self, T: int, reuse: bool = False) -> tuple[pipeline_kernel.FrontOut, pipeline_kernel.BalanceOut]:

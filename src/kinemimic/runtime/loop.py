@@ -59,6 +59,10 @@ log = logging.getLogger(__name__)
 
 FloatArray = NDArray[np.float64]
 SKELETON_MODES = ("hold", "interpolate")
+#: fresh frames between checks of their rate, and how far it may differ from the pipeline's before the moving
+#: averages are re-sized to it (:meth:`Runtime._follow_step_rate`)
+STEP_RATE_FRAMES = 25
+STEP_RATE_TOLERANCE = 0.2
 
 
 # ------------------------------------------------------------------------------------------------------------
@@ -211,6 +215,8 @@ class Runtime:
         self._t_step: float | None = None
         self._origin: float | None = None
         self._step_intervals: deque[float] = deque(maxlen=1000)
+        self._fed_dt: deque[float] = deque(maxlen=STEP_RATE_FRAMES)
+        self._fed_count = 0
         self._duration_s: float | None = None
         self._t0 = 0.0
         self._t_last_tick = 0.0
@@ -460,7 +466,10 @@ class Runtime:
                 step = True
         if step:
             cmd = self.pipeline.step(skeleton)
+            if self._last_fed_t is not None:
+                self._fed_dt.append(skeleton.t - self._last_fed_t)
             self._last_fed_t = skeleton.t
+            self._follow_step_rate()
             if self._t_step is not None:
                 self._step_intervals.append(now - self._t_step)
             self._t_step = now
@@ -481,6 +490,28 @@ class Runtime:
             return dataclasses.replace(cmd, t=now, q=q), (self._origin if fresh else None)
         self._from_pipeline = True
         return dataclasses.replace(cmd, t=now), (self._origin if fresh else None)
+
+    def _follow_step_rate(self) -> None:
+        """With ``skeleton="hold"`` the pipeline is stepped once per fresh frame, so its moving averages
+        (windows in samples, sized for ``stream_rate_hz``) would span a longer time for a slower source (a
+        camera whose pose model keeps 6 frames a second) and a shorter one for a faster. Every
+        :data:`STEP_RATE_FRAMES` frames, when the frames' own rate (the median of their intervals) differs
+        from the one the pipeline assumes by more than :data:`STEP_RATE_TOLERANCE`, the windows are re-sized
+        to it (``Pipeline.set_step_rate``)."""
+        self._fed_count += 1
+        if self.settings.skeleton != "hold" or len(self._fed_dt) < STEP_RATE_FRAMES:
+            return
+        if self._fed_count % STEP_RATE_FRAMES:
+            return
+        set_rate = getattr(self.pipeline, "set_step_rate", None)
+        current = getattr(self.pipeline, "stream_rate_hz", None)
+        dt = float(np.median(self._fed_dt))
+        if set_rate is None or current is None or not dt > 0:
+            return
+        rate = 1.0 / dt
+        if abs(rate / current - 1.0) > STEP_RATE_TOLERANCE:
+            set_rate(rate)
+            self.counters["step_rate_changes"] += 1
 
     def _own(self, now: float, q: FloatArray) -> JointCommand:
         self._from_pipeline = False
@@ -551,6 +582,9 @@ class Runtime:
         out["sink_errors"] = self.counters["sink_errors"]
         out["bad_pipeline_output"] = self.counters["bad_pipeline_output"]
         out["velocity_clamped"] = self.counters["velocity_clamped"]
+        rate = getattr(self.pipeline, "stream_rate_hz", None)
+        out["step_rate_hz"] = round(float(rate), 2) if rate is not None else None
+        out["step_rate_changes"] = self.counters["step_rate_changes"]
         out["operator_events"] = [dataclasses.asdict(e) for e in self.operator.events]
         took = operator_time(self.operator.history, self._t0, self._t_last_tick)
         out["operator"] = {"seconds": round(took.seconds, 3), "changes": took.changes, "ids": list(took.ids)}
