@@ -211,12 +211,13 @@ def test_the_legs_move_no_faster_than_the_rate_limit_and_together() -> None:
 def test_bend_kick_and_swing_recordings_that_used_to_fall_stand(shared: Path) -> None:
     """MSR Action3D bend (a13), forward kick (a14) and tennis swing (a17) of subjects 1 and 3: with the earlier
     single-leg timing (0.15 s debounce, 0.8 s handover, from any stance), no leg rate limit, free feet and legs
-    followed however the operator stands the robot fell on each in physics; with the defaults it stands."""
+    followed however the operator stands (and the COM centred exactly, as then) the robot fell on each in
+    physics; with the defaults it stands."""
     from kinemimic.sources import load
 
     earlier = {
         "single": SingleSupport(debounce_s=0.15, handover_s=0.8, max_flex_deg=180.0), "leg_rate_deg_s": 1e9,
-        "stance": Stance(rate_m_s=None), "trust": None,
+        "stance": Stance(rate_m_s=None), "trust": None, "model": ComModel(center_band_m=0.0),
     }  # fmt: skip
     for name in ("a13_s01_e01", "a14_s03_e02", "a17_s03_e03"):
         seq = load(shared / "data" / "msr-action3d" / f"{name}_skeleton3D.txt")
@@ -231,14 +232,15 @@ def test_a_step_the_legs_cannot_level_is_scaled_back_and_the_pick_up_stands(shar
     the robot falls; with the legs taken toward standing where the feet differ by more than ``max_step_m``
     (10 mm), the change is a fraction of that and it stands. (Both with the feet free to follow the imitation
     and the legs followed however the operator stands, the trunk averaged as briefly as the arms; under the
-    defaults it stands too.)"""
+    defaults it stands too.) The COM is centred exactly in both, as it was before the band."""
     from kinemimic.sources import load, split_segments
 
+    exact = ComModel(center_band_m=0.0)
     for name in ("joints_s05_e01.txt", "joints_s09_e01.txt"):
         pick = next(s for lab, s in split_segments(load(shared / "data" / "utkinect" / name)) if lab == "pickUp")
-        loose = _brief_trunk(_settings(True, stance=Stance(max_step_m=None, rate_m_s=None), trust=None))
+        loose = _brief_trunk(_settings(True, stance=Stance(max_step_m=None, rate_m_s=None), trust=None, model=exact))
         off = Pipeline(ROBOT, loose).run(pick)
-        on = Pipeline(ROBOT, _settings(True, stance=Stance(rate_m_s=None), trust=None)).run(pick)
+        on = Pipeline(ROBOT, _settings(True, stance=Stance(rate_m_s=None), trust=None, model=exact)).run(pick)
         assert off.balance.shortened_m.max() > 0.03
         assert on.balance.shortened_m.max() < 0.5 * off.balance.shortened_m.max()
         assert simulate_motion(off.motion, ROBOT, seed=0).fell, name
