@@ -172,17 +172,27 @@ def joint_groups(robot: RobotModel) -> dict[str, NDArray[np.bool_]]:
 JUMP_DEG_S = 720.0
 
 
+def jump_steps(
+    q: FloatArray, t: FloatArray, mask: NDArray[np.bool_] | None = None, deg_s: float = JUMP_DEG_S
+) -> NDArray[np.bool_]:
+    """(T - 1, joints of ``mask``) whether each joint of ``mask`` (n,) (default all) moved faster than ``deg_s``
+    from the frame before (the step wrapped to ±180°), angles (T, n) rad at times (T,) s."""
+    q = np.asarray(q, dtype=np.float64)
+    t = np.asarray(t, dtype=np.float64)
+    m = np.ones(q.shape[1], bool) if mask is None else np.asarray(mask, bool)
+    step = np.abs(np.angle(np.exp(1j * np.diff(q[:, m], axis=0))))  # wrapped, rad
+    return np.degrees(step) > deg_s * np.diff(t)[:, None]
+
+
 def jumps(q: FloatArray, t: FloatArray, mask: NDArray[np.bool_] | None = None, deg_s: float = JUMP_DEG_S) -> dict:
     """The frames where a joint of ``mask`` (n,) (default all) jumped: moved faster than ``deg_s`` from the
     frame before, angles (T, n) rad at times (T,) s. Returns ``{"frames": count, "per_joint": {index: count}}``
     (a frame counts once however many joints jump in it)."""
     q = np.asarray(q, dtype=np.float64)
-    t = np.asarray(t, dtype=np.float64)
     if len(q) < 2:
         return {"frames": 0, "per_joint": {}}
     m = np.ones(q.shape[1], bool) if mask is None else np.asarray(mask, bool)
-    step = np.abs(np.angle(np.exp(1j * np.diff(q[:, m], axis=0))))  # wrapped, rad
-    fast = np.degrees(step) > deg_s * np.diff(t)[:, None]
+    fast = jump_steps(q, t, m, deg_s)
     idx = np.nonzero(m)[0]
     per = {int(idx[j]): int(c) for j, c in enumerate(fast.sum(0)) if c}
     return {"frames": int(fast.any(1).sum()), "per_joint": per}

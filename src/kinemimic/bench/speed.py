@@ -599,14 +599,12 @@ def delivered_goals(d: dict[str, Any], offline: bool) -> dict[str, dict[str, Any
     :data:`GOAL_ACC_RATIO` of the baseline's, the lag behind the operator (cross-correlation) within
     :data:`GOAL_LAG_LIVE_MS` live or :data:`GOAL_LAG_OFFLINE_MS` for an ``offline`` smoother. Each: value,
     goal, met."""
-    k, b, bs = d["kinemimic"], d["baseline"], d["baseline_servo"]
+    k, b = d["kinemimic"], d["baseline"]
     kf = k["fidelity_deg"]["limb_mean"]
-    out: dict[str, tuple[Any, str, bool]] = {
-        "fidelity_vs_baseline": (round(kf - b["fidelity_deg"]["limb_mean"], 2), "<= 0",
-                                 kf <= b["fidelity_deg"]["limb_mean"]),
-        "fidelity_vs_baseline_servo": (round(kf - bs["fidelity_deg"]["limb_mean"], 2), "<= 0",
-                                       kf <= bs["fidelity_deg"]["limb_mean"]),
-    }  # fmt: skip
+    out: dict[str, tuple[Any, str, bool]] = {}
+    for who in ("baseline", "baseline_servo"):
+        bf = d[who]["fidelity_deg"]["limb_mean"]
+        out[f"fidelity_vs_{who}"] = (round(kf - bf, 2), "<= 0", kf <= bf)
     for g in ("arms", "legs"):
         ka, ba = k["smoothness"].get(g), b["smoothness"].get(g)
         if ka and ba and ba["acc_rms_deg_s2"] > 0:
